@@ -1,0 +1,624 @@
+"""XPBD simulation of tetrahedral soft bodies: pure functions, jit-compiled and vmappable.
+
+The solver follows XPBD (Macklin, Müller, Chentanez 2016: compliance instead of stiffness,
+so behaviour does not hinge on the iteration count) integrated with many small substeps of
+one constraint iteration each (Macklin et al. 2019, *Small Steps in Physics Simulation*).
+Per substep of `h = dt / substeps`:
+
+1. predict: `v += h (g + f_muscle / m)`, `x += h v`;
+2. project, each a parallel Jacobi pass with constraint averaging and over-relaxation
+   (Macklin et al. 2014): edge lengths (stretching), tet volumes (volume stiffness), then the
+   hanging-node ties, then ground contact with positional Coulomb friction (Macklin 2019);
+3. `v = (x - x_prev) / h`; damp relative velocity along edges.
+
+Every vertex has the lumped mass `density * volume / 4` of each tet it belongs to; padded
+vertices have zero inverse mass and never move.
+
+From the paper's unit-less PhysX parameters to physical ones (why, in brief):
+
+* Stiffness `s` in (0, 1] (stretching and volume alike). In PhysX a stiffness is the fraction
+  of a constraint's error corrected per iteration, so 1 is "as rigid as the solver allows"
+  and 0.8 is already markedly softer. We keep that shape while staying resolution- and
+  iteration-independent by mapping `s` to a Young's modulus through a compliance
+  `1 / E(s) = 1 / young_max + (1 - s) / (s * young_soft)`: at `s = 1` the body is as stiff as
+  `young_max` (default 2.8e5 Pa, a soft silicone, the benchmark scene's value); at `s = 0.8`
+  the modulus is about 4.5 times lower, enough for a grown body to visibly sag and recover
+  under its own weight as the stiffness cycles; at `s = 0.3` it is ~8 kPa, jelly.
+  An edge of rest length `L` then has spring stiffness `k = E L` (a lattice of springs of
+  spacing `h` and stiffness `E h` has a modulus of order `E`), i.e. compliance `1 / (E L)`;
+  a tet's volume constraint `C = V - V0` has compliance `V0 / K` with bulk modulus
+  `K = E / (3 (1 - 2 nu))`, `nu = poisson` (default 0.4).
+* Friction `mu` in [0.5, 1]: the Coulomb coefficient of kinetic friction against the ground;
+  static friction is `static_friction_scale * mu` (default 1.0).
+* Damping `d` in [0, 1]: relative velocity along every edge decays at the rate
+  `d * damping_rate` (default 30 / s), which damps vibration but neither rigid motion nor
+  sliding (PhysX's damping coefficient likewise acts on the edge springs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from softjax.mesh.tetmesh import TetMesh
+
+MATERIAL_BOUNDS: dict[str, tuple[float, float]] = {
+    "volume_stiffness": (0.1, 1.0),
+    "stretching_stiffness": (0.3, 1.0),
+    "friction": (0.5, 1.0),
+    "damping": (0.0, 1.0),
+}
+
+
+def _is_concrete_float(x) -> bool:
+    """Whether `x` is a concrete float value that can be range-checked on the host."""
+    if isinstance(x, jax.core.Tracer) or isinstance(x, bool):
+        return False
+    if isinstance(x, float | np.floating):
+        return True
+    if isinstance(x, np.ndarray | jax.Array):
+        return np.issubdtype(x.dtype, np.floating)
+    return False
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Material:
+    """The paper's four unit-less material parameters (scalars, or arrays for a batch).
+
+    Concrete (host) values outside `MATERIAL_BOUNDS` raise `ValueError`; traced values are
+    not checked (the GA keeps them in range).
+    """
+
+    volume_stiffness: Float[Array, "..."] | float = 1.0
+    stretching_stiffness: Float[Array, "..."] | float = 1.0
+    friction: Float[Array, "..."] | float = 0.8
+    damping: Float[Array, "..."] | float = 0.1
+
+    def __post_init__(self):
+        for name, (lo, hi) in MATERIAL_BOUNDS.items():
+            value = getattr(self, name)
+            if not _is_concrete_float(value):
+                continue
+            arr = np.asarray(value)
+            bad = ~((arr >= lo) & (arr <= hi))
+            if np.any(bad):
+                raise ValueError(
+                    f"Material.{name}={arr[bad].ravel()[0]!r} is outside its range [{lo}, {hi}]"
+                )
+
+    @classmethod
+    def best_guess(cls) -> Material:
+        """A sensible hand-picked material: stiff, grippy, lightly damped."""
+        return cls(volume_stiffness=1.0, stretching_stiffness=1.0, friction=0.8, damping=0.1)
+
+    def as_array(self) -> Float[Array, "... 4"]:
+        """The four values stacked on a last axis, in `MATERIAL_BOUNDS` order."""
+        return jnp.stack([jnp.asarray(getattr(self, n), jnp.float32) for n in MATERIAL_BOUNDS], -1)
+
+    @classmethod
+    def from_array(cls, values) -> Material:
+        """Inverse of `as_array` (no range check when traced)."""
+        return cls(*(values[..., i] for i in range(len(MATERIAL_BOUNDS))))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Muscles:
+    """Linear actuators between vertex pairs, each driven by a square wave.
+
+    Times are counted in simulator steps (`dt` each). A muscle is on at step `t` when
+    `t >= phase` and `(t - phase) mod period < duty * period`.
+
+    Attributes:
+        pairs: attachment vertices `i32[num_muscles, 2]`.
+        period: steps between rising edges, `f32[num_muscles]` (> 0).
+        phase: delay before the first rising edge, steps, `f32[num_muscles]`.
+        duty: fraction of the period that the muscle is on, `f32[num_muscles]` in [0, 1].
+        active: which muscles exist (padding), `bool[num_muscles]`.
+    """
+
+    pairs: Int[Array, "num_muscles 2"]
+    period: Float[Array, " num_muscles"]
+    phase: Float[Array, " num_muscles"]
+    duty: Float[Array, " num_muscles"]
+    active: Bool[Array, " num_muscles"]
+
+    @classmethod
+    def create(cls, pairs, period, phase, duty, active=None, num_vertices=None) -> Muscles:
+        """Validated host-side constructor; scalars broadcast over the muscles.
+
+        Raises:
+            ValueError: wrong shapes, a period that is not positive, a duty outside [0, 1],
+                a muscle whose two ends coincide, or (with `num_vertices`) an index out of range.
+        """
+        pairs = np.asarray(pairs)
+        if pairs.ndim != 2 or pairs.shape[1] != 2 or not np.issubdtype(pairs.dtype, np.integer):
+            raise ValueError(f"pairs must be integers of shape (num_muscles, 2), got "
+                             f"{pairs.shape} {pairs.dtype}")
+        m = len(pairs)
+        vals = {}
+        for name, v in (("period", period), ("phase", phase), ("duty", duty)):
+            v = np.broadcast_to(np.asarray(v, dtype=np.float32), (m,))
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"Muscles.{name} must be finite, got {v}")
+            vals[name] = v
+        if np.any(vals["period"] <= 0):
+            raise ValueError(f"Muscles.period must be > 0 steps, got {vals['period']}")
+        if np.any((vals["duty"] < 0) | (vals["duty"] > 1)):
+            raise ValueError(f"Muscles.duty must be in [0, 1], got {vals['duty']}")
+        if np.any(pairs[:, 0] == pairs[:, 1]):
+            i = int(np.argmax(pairs[:, 0] == pairs[:, 1]))
+            raise ValueError(f"muscle {i} attaches both ends to vertex {pairs[i, 0]}")
+        if np.any(pairs < 0) or (num_vertices is not None and np.any(pairs >= num_vertices)):
+            raise ValueError(f"muscle pairs index vertices {pairs.min()}..{pairs.max()}, "
+                             f"expected 0..{'?' if num_vertices is None else num_vertices - 1}")
+        active = np.ones(m, bool) if active is None else np.asarray(active, bool)
+        return cls(jnp.asarray(pairs, jnp.int32), jnp.asarray(vals["period"]),
+                   jnp.asarray(vals["phase"]), jnp.asarray(vals["duty"]), jnp.asarray(active))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class StiffnessCycle:
+    """Stiffness cycling (developmental scheme): full stiffness for the first half of each
+    period, `low` times it for the second half (paper: 200 steps, 80 %)."""
+
+    period: float = 200.0
+    low: float = 0.8
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Simulator settings. `substeps`, `smooth_wave` and `record_*` shape the computation and
+    are static (part of the pytree structure); the others are traced leaves, so a sweep over
+    them does not recompile.
+
+    Attributes:
+        dt: frame length, s (PhysX's 1/60).
+        substeps: small steps per frame (static).
+        gravity: m/s², along -z.
+        density: kg/m³.
+        muscle_force: force of one firing muscle, N.
+        young_max: Young's modulus at stiffness 1, Pa.
+        young_soft: modulus scale of the soft end of the stiffness mapping, Pa.
+        poisson: Poisson's ratio for the bulk modulus of the volume constraints.
+        damping_rate: edge damping rate at damping 1, 1/s.
+        static_friction_scale: static / kinetic friction ratio.
+        omega: Jacobi over-relaxation factor (Macklin et al. 2014 suggest 1..2).
+        ground: whether the z = 0 ground plane exists (static).
+        smooth_wave: use the sigmoid-smoothed square wave (for gradients) (static).
+        wave_temperature: width of the smoothed edges, steps.
+    """
+
+    dt: float = 1.0 / 60.0
+    substeps: int = 10
+    gravity: float = 9.81
+    density: float = 1000.0
+    muscle_force: float = 2.0
+    young_max: float = 2.8e5
+    young_soft: float = 2.0e4
+    poisson: float = 0.4
+    damping_rate: float = 30.0
+    static_friction_scale: float = 1.0
+    omega: float = 1.5
+    ground: bool = True
+    smooth_wave: bool = False
+    wave_temperature: float = 2.0
+
+    def __post_init__(self):
+        if not isinstance(self.substeps, int | np.integer) or self.substeps < 1:
+            raise ValueError(f"SimConfig.substeps must be a positive int, got {self.substeps!r}")
+        for name in ("dt", "density", "young_max", "young_soft", "wave_temperature"):
+            v = getattr(self, name)
+            if _is_concrete_float(v) and not float(v) > 0:
+                raise ValueError(f"SimConfig.{name} must be > 0, got {v!r}")
+        if _is_concrete_float(self.poisson) and not 0.0 <= float(self.poisson) < 0.5:
+            raise ValueError(f"SimConfig.poisson must be in [0, 0.5), got {self.poisson!r}")
+
+
+_STATIC_CONFIG = ("substeps", "ground", "smooth_wave")
+jax.tree_util.register_dataclass(
+    SimConfig,
+    data_fields=[f.name for f in dataclasses.fields(SimConfig) if f.name not in _STATIC_CONFIG],
+    meta_fields=list(_STATIC_CONFIG),
+)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """What does not change during a rollout (brax/MJX's model): topology, rest state, masses."""
+
+    mesh: TetMesh
+    inv_mass: Float[Array, " V"]
+    mass: Float[Array, " V"]
+    rest_length: Float[Array, " E"]
+    rest_volume: Float[Array, " T"]
+    edge_count: Float[Array, " V"]  # edges at each vertex, for Jacobi averaging
+    tet_count: Float[Array, " V"]
+    tie_count: Float[Array, " V"]
+    material: Material
+    muscles: Muscles | None
+    cycle: StiffnessCycle | None
+    config: SimConfig
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SimState:
+    """What changes: positions (m), velocities (m/s), the step counter, the failure flag."""
+
+    positions: Float[Array, "V 3"]
+    velocities: Float[Array, "V 3"]
+    step: Int[Array, ""]
+    failed: Bool[Array, ""]
+
+
+class Rollout(NamedTuple):
+    """The result of `simulate`.
+
+    Attributes:
+        centroid: mass-weighted centroid after each step, `f32[num_steps + 1, 3]` (row 0 is
+            the initial state).
+        positions: final positions `f32[V, 3]`.
+        velocities: final velocities `f32[V, 3]`.
+        failed: a non-finite (or exploded, |x| > 1 km) value was produced; the state was
+            frozen at the last good step.
+        frames: positions every `record_every` steps, `f32[num_steps // record_every + 1, V, 3]`,
+            or None.
+    """
+
+    centroid: Float[Array, "S 3"]
+    positions: Float[Array, "V 3"]
+    velocities: Float[Array, "V 3"]
+    failed: Bool[Array, ""]
+    frames: Float[Array, "F V 3"] | None = None
+
+
+# ------------------------------------------------------------------ material mapping
+def young_modulus(stiffness, config: SimConfig):
+    """Young's modulus (Pa) for a unit-less PhysX stiffness in (0, 1]; see the module doc."""
+    s = jnp.clip(stiffness, 1e-4, 1.0)
+    return 1.0 / (1.0 / config.young_max + (1.0 - s) / (s * config.young_soft))
+
+
+def square_wave(t, period, phase, duty):
+    """1.0 while a muscle fires at step `t`, else 0.0 (hard edges)."""
+    u = jnp.mod(t - phase, period)
+    return ((t >= phase) & (u < duty * period)).astype(jnp.float32)
+
+
+def smooth_square_wave(t, period, phase, duty, temperature):
+    """A sigmoid-smoothed square wave, differentiable in period, phase and duty.
+
+    `cos(2 pi (u - duty/2)) > cos(pi duty)` holds exactly while the phase fraction `u` lies in
+    `(0, duty)`, so a sigmoid of the difference is a periodic, everywhere-smooth square wave
+    whose edges are about `temperature` steps wide; a second sigmoid delays the first edge.
+    """
+    u = (t - phase) / period
+    gap = jnp.cos(2 * jnp.pi * (u - duty / 2)) - jnp.cos(jnp.pi * duty)
+    # the slope of `gap` at an edge is 2 pi sin(pi duty) / period per step
+    slope = 2 * jnp.pi * jnp.maximum(jnp.sin(jnp.pi * duty), 1e-3) / period
+    on = jax.nn.sigmoid(gap / (slope * temperature))
+    return on * jax.nn.sigmoid((t - phase) / temperature + 2.0)
+
+
+# ------------------------------------------------------------------ construction
+def _check_mesh(mesh: TetMesh):
+    if not isinstance(mesh, TetMesh):
+        raise ValueError(f"mesh must be a softjax.mesh.TetMesh, got {type(mesh).__name__}")
+    checks = (("vertices", 2, 3), ("tets", 2, 4), ("edges", 2, 2), ("faces", 2, 3), ("ties", 2, 3))
+    for name, ndim, last in checks:
+        a = getattr(mesh, name)
+        if a.ndim != ndim or a.shape[-1] != last:
+            raise ValueError(f"mesh.{name} must have shape (n, {last}) for one robot "
+                             f"(vmap for a batch), got {a.shape}")
+
+
+def init(
+    mesh: TetMesh,
+    material: Material,
+    muscles: Muscles | None = None,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    initial_velocity=None,
+) -> tuple[Model, SimState]:
+    """Build the model and the initial state of one robot (jittable; vmap for a batch).
+
+    Args:
+        mesh: one (possibly padded) TetMesh, already placed where it should start.
+        material: scalar `Material`.
+        muscles: optional `Muscles`.
+        stiffness_cycle: optional `StiffnessCycle`.
+        config: `SimConfig`.
+        initial_velocity: optional `f[3]` or `f[V, 3]`, m/s.
+    """
+    _check_mesh(mesh)
+    if muscles is not None:
+        _check_muscles(muscles, mesh)
+    x = mesh.vertices
+    dtype = x.dtype
+    vmask = mesh.vertex_mask.astype(dtype)
+    tmask = mesh.tet_mask.astype(dtype)
+    emask = mesh.edge_mask.astype(dtype)
+    num_v = x.shape[0]
+
+    p = x[mesh.tets]
+    vol = jnp.linalg.det(p[:, 1:] - p[:, :1]) / 6.0 * tmask
+    mass = jnp.zeros(num_v, dtype).at[mesh.tets].add(
+        jnp.broadcast_to((config.density * vol / 4.0)[:, None], mesh.tets.shape))
+    inv_mass = jnp.where(mass > 0, 1.0 / jnp.where(mass > 0, mass, 1.0), 0.0) * vmask
+
+    ea, eb = mesh.edges[:, 0], mesh.edges[:, 1]
+    rest_length = jnp.linalg.norm(x[eb] - x[ea], axis=-1) * emask
+    ones = lambda idx, m: jnp.zeros(num_v, dtype).at[idx].add(
+        jnp.broadcast_to(m[:, None], idx.shape))
+    edge_count = ones(mesh.edges, emask)
+    tet_count = ones(mesh.tets, tmask)
+    tie_count = ones(mesh.ties, mesh.tie_mask.astype(dtype))
+
+    model = Model(mesh=mesh, inv_mass=inv_mass, mass=mass, rest_length=rest_length,
+                  rest_volume=vol, edge_count=jnp.maximum(edge_count, 1.0),
+                  tet_count=jnp.maximum(tet_count, 1.0), tie_count=jnp.maximum(tie_count, 1.0),
+                  material=material, muscles=muscles, cycle=stiffness_cycle, config=config)
+    v = jnp.zeros_like(x)
+    if initial_velocity is not None:
+        v = v + jnp.asarray(initial_velocity, dtype)
+    v = v * vmask[:, None]
+    state = SimState(positions=x, velocities=v, step=jnp.zeros((), jnp.int32),
+                     failed=jnp.zeros((), bool))
+    return model, state
+
+
+def _check_muscles(muscles: Muscles, mesh: TetMesh):
+    if not isinstance(muscles, Muscles):
+        raise ValueError(f"muscles must be physics.Muscles, got {type(muscles).__name__}")
+    pairs = muscles.pairs
+    if pairs.ndim != 2 or pairs.shape[-1] != 2:
+        raise ValueError(f"muscles.pairs must have shape (num_muscles, 2), got {pairs.shape}")
+    if isinstance(pairs, jax.core.Tracer):
+        return
+    pairs = np.asarray(pairs)
+    if not np.issubdtype(pairs.dtype, np.integer):
+        raise ValueError(f"muscles.pairs must be integers, got {pairs.dtype}")
+    num_v = mesh.vertices.shape[0]
+    if pairs.size and (pairs.min() < 0 or pairs.max() >= num_v):
+        raise ValueError(f"muscles.pairs index vertices {pairs.min()}..{pairs.max()}, "
+                         f"but the mesh has {num_v} vertices")
+    if not isinstance(mesh.vertex_mask, jax.core.Tracer):
+        real = np.asarray(mesh.vertex_mask)[pairs]
+        active = np.asarray(muscles.active) if not isinstance(muscles.active, jax.core.Tracer) \
+            else np.ones(len(pairs), bool)
+        if np.any(~real[active]):
+            raise ValueError("muscles.pairs name padded (masked) vertices of the mesh")
+
+
+# ------------------------------------------------------------------ the step
+def _stiffness_factor(model: Model, t):
+    if model.cycle is None:
+        return 1.0
+    in_low = jnp.mod(t, model.cycle.period) >= model.cycle.period / 2
+    return jnp.where(in_low, model.cycle.low, 1.0)
+
+
+def _muscle_forces(model: Model, x, t):
+    """Equal and opposite forces along the line between each firing muscle's two vertices."""
+    m, cfg = model.muscles, model.config
+    if cfg.smooth_wave:
+        on = smooth_square_wave(t, m.period, m.phase, m.duty, cfg.wave_temperature)
+    else:
+        on = square_wave(t, m.period, m.phase, m.duty)
+    on = on * m.active
+    a, b = m.pairs[:, 0], m.pairs[:, 1]
+    d = x[b] - x[a]
+    u = d / jnp.sqrt(jnp.sum(d * d, -1, keepdims=True) + 1e-12)
+    f = (cfg.muscle_force * on)[:, None] * u
+    return jnp.zeros_like(x).at[a].add(f).at[b].add(-f)
+
+
+def _project_edges(model: Model, x, alpha_tilde):
+    e, w = model.mesh.edges, model.inv_mass
+    a, b = e[:, 0], e[:, 1]
+    d = x[b] - x[a]
+    length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-20)
+    n = d / length[:, None]
+    c = length - model.rest_length
+    denom = w[a] + w[b] + alpha_tilde
+    dl = jnp.where(model.mesh.edge_mask, c / jnp.where(denom > 0, denom, 1.0), 0.0)
+    corr = dl[:, None] * n
+    dx = jnp.zeros_like(x).at[a].add(w[a][:, None] * corr).at[b].add(-w[b][:, None] * corr)
+    return x + model.config.omega * dx / model.edge_count[:, None]
+
+
+def _project_volumes(model: Model, x, alpha_tilde):
+    t, w = model.mesh.tets, model.inv_mass
+    p = x[t]
+    d1, d2, d3 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    g1 = jnp.cross(d2, d3) / 6.0
+    g2 = jnp.cross(d3, d1) / 6.0
+    g3 = jnp.cross(d1, d2) / 6.0
+    g0 = -(g1 + g2 + g3)
+    grads = jnp.stack([g0, g1, g2, g3], axis=1)  # [T, 4, 3]
+    vol = jnp.sum(d1 * g1, -1)
+    wt = w[t]  # [T, 4]
+    denom = jnp.sum(wt * jnp.sum(grads * grads, -1), -1) + alpha_tilde
+    dl = -(vol - model.rest_volume) / jnp.where(denom > 0, denom, 1.0)
+    dl = jnp.where(model.mesh.tet_mask, dl, 0.0)
+    corr = (wt * dl[:, None])[..., None] * grads
+    dx = jnp.zeros_like(x).at[t].add(corr)
+    return x + model.config.omega * dx / model.tet_count[:, None]
+
+
+def _project_ties(model: Model, x):
+    """Hold each hanging node at the midpoint of its edge (a hard constraint)."""
+    ties, w = model.mesh.ties, model.inv_mass
+    h, a, b = ties[:, 0], ties[:, 1], ties[:, 2]
+    c = x[h] - 0.5 * (x[a] + x[b])
+    denom = w[h] + 0.25 * (w[a] + w[b])
+    s = jnp.where(model.mesh.tie_mask & (denom > 0), 1.0 / jnp.where(denom > 0, denom, 1.0), 0.0)
+    corr = (s[:, None] * c)
+    dx = (jnp.zeros_like(x).at[h].add(-w[h][:, None] * corr)
+          .at[a].add(0.5 * w[a][:, None] * corr).at[b].add(0.5 * w[b][:, None] * corr))
+    return x + dx / model.tie_count[:, None]
+
+
+def _ground_contact(model: Model, x, x_prev, friction):
+    """Push vertices out of the ground and apply positional Coulomb friction (Macklin 2019):
+    tangential motion of a contact within this substep is cancelled while it is below
+    `mu_s * depth` (static), else reduced by `mu_k * depth` (kinetic)."""
+    depth = jnp.maximum(-x[:, 2], 0.0)
+    contact = (depth > 0) & (model.inv_mass > 0)
+    x = x.at[:, 2].set(jnp.where(contact, 0.0, x[:, 2]))
+    dxt = (x - x_prev)[:, :2]
+    dist = jnp.sqrt(jnp.sum(dxt * dxt, -1) + 1e-24)
+    mu_k = friction
+    mu_s = friction * model.config.static_friction_scale
+    static = dist < mu_s * depth
+    scale = jnp.where(static, 1.0, jnp.minimum(mu_k * depth / dist, 1.0))
+    xy = x[:, :2] - jnp.where(contact, scale, 0.0)[:, None] * dxt
+    return jnp.concatenate([xy, x[:, 2:]], axis=-1)
+
+
+def _damp(model: Model, x, v, rate, h):
+    e, w = model.mesh.edges, model.inv_mass
+    a, b = e[:, 0], e[:, 1]
+    d = x[b] - x[a]
+    n = d / jnp.sqrt(jnp.sum(d * d, -1, keepdims=True) + 1e-20)
+    rel = jnp.sum((v[b] - v[a]) * n, -1)
+    wsum = w[a] + w[b]
+    fraction = 1.0 - jnp.exp(-rate * h)
+    k = fraction * jnp.where(model.mesh.edge_mask & (wsum > 0),
+                             rel / jnp.where(wsum > 0, wsum, 1.0), 0.0)
+    corr = k[:, None] * n
+    dv = jnp.zeros_like(v).at[a].add(w[a][:, None] * corr).at[b].add(-w[b][:, None] * corr)
+    # Summed, not averaged, so each edge damps at the stated rate; the sum is only scaled
+    # down where the edges at a vertex would together remove more than its whole velocity.
+    return v + dv / jnp.maximum(1.0, fraction * model.edge_count)[:, None]
+
+
+def step(model: Model, state: SimState) -> SimState:
+    """Advance one frame of `config.dt` (`config.substeps` substeps). Pure and jittable."""
+    cfg, mat = model.config, model.material
+    h = cfg.dt / cfg.substeps
+    t = state.step.astype(state.positions.dtype)
+
+    # Material for this frame: the stiffness cycle scales both stiffnesses.
+    factor = _stiffness_factor(model, t)
+    e_stretch = young_modulus(mat.stretching_stiffness * factor, cfg)
+    e_volume = young_modulus(mat.volume_stiffness * factor, cfg)
+    bulk = e_volume / (3.0 * (1.0 - 2.0 * cfg.poisson))
+    alpha_edge = 1.0 / (e_stretch * jnp.maximum(model.rest_length, 1e-9)) / h**2
+    alpha_vol = jnp.abs(model.rest_volume) / bulk / h**2
+    damping = mat.damping * cfg.damping_rate
+
+    # External accelerations are constant over a frame (muscles switch per step, as in PhysX).
+    accel = jnp.zeros_like(state.positions).at[:, 2].add(-cfg.gravity)
+    if model.muscles is not None:
+        accel = accel + _muscle_forces(model, state.positions, t) * model.inv_mass[:, None]
+    moving = (model.inv_mass > 0)[:, None]
+    accel = accel * moving
+
+    def substep(_, xv):
+        x, v = xv
+        v = v + h * accel
+        x_prev = x
+        x = x + h * v
+        x = _project_edges(model, x, alpha_edge)
+        x = _project_volumes(model, x, alpha_vol)
+        x = _project_ties(model, x)
+        if cfg.ground:
+            x = _ground_contact(model, x, x_prev, mat.friction)
+        v = (x - x_prev) / h
+        v = _damp(model, x, v, damping, h)
+        return x, v
+
+    x, v = jax.lax.fori_loop(0, cfg.substeps, substep, (state.positions, state.velocities))
+    ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.abs(x) < 1e3)
+    ok = ok & ~state.failed
+    # A failed body is frozen at its last good state so it never poisons later arithmetic.
+    x = jnp.where(ok, x, state.positions)
+    v = jnp.where(ok, v, jnp.zeros_like(v))
+    return SimState(positions=x, velocities=v, step=state.step + 1, failed=~ok)
+
+
+def centroid(model: Model, positions):
+    """Mass-weighted centroid of the real vertices, m."""
+    m = model.mass
+    return jnp.sum(positions * m[:, None], 0) / jnp.maximum(jnp.sum(m), 1e-12)
+
+
+def simulate(
+    mesh: TetMesh,
+    material: Material,
+    num_steps: int,
+    muscles: Muscles | None = None,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    initial_velocity=None,
+    record_every: int | None = None,
+) -> Rollout:
+    """Simulate one robot for `num_steps` frames; returns centroids and the final state.
+
+    Memory does not grow with `num_steps` beyond the centroids (and `frames` when
+    `record_every` is set). `num_steps` and `record_every` are static under `jit`.
+
+    Example:
+        >>> sim = jax.jit(physics.simulate, static_argnames=("num_steps", "record_every"))
+        >>> batch = jax.vmap(sim, in_axes=(None, 0, None))  # over materials
+    """
+    if not isinstance(num_steps, int | np.integer) or num_steps < 0:
+        raise ValueError(f"num_steps must be a non-negative int (static), got {num_steps!r}")
+    if record_every is not None and (not isinstance(record_every, int | np.integer)
+                                     or record_every < 1):
+        raise ValueError(f"record_every must be a positive int or None, got {record_every!r}")
+    model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity)
+    c0 = centroid(model, state.positions)
+
+    def one(state, _):
+        state = step(model, state)
+        return state, centroid(model, state.positions)
+
+    if record_every is None:
+        state, cs = jax.lax.scan(one, state, None, length=num_steps)
+        frames = None
+    else:
+        num_frames = num_steps // record_every
+
+        def chunk(state, _):
+            state, cs = jax.lax.scan(one, state, None, length=record_every)
+            return state, (cs, state.positions)
+
+        state, (cs, frames) = jax.lax.scan(chunk, state, None, length=num_frames)
+        cs = cs.reshape(-1, 3)
+        frames = jnp.concatenate([model.mesh.vertices[None], frames], 0)
+        rest = num_steps - num_frames * record_every
+        if rest:
+            state, cs_rest = jax.lax.scan(one, state, None, length=rest)
+            cs = jnp.concatenate([cs, cs_rest], 0)
+    centroids = jnp.concatenate([c0[None], cs], 0)
+    return Rollout(centroid=centroids, positions=state.positions, velocities=state.velocities,
+                   failed=state.failed, frames=frames)
+
+
+def volume(mesh: TetMesh, positions=None):
+    """Total signed volume of the real tets, m³ (jittable)."""
+    x = mesh.vertices if positions is None else positions
+    p = x[mesh.tets]
+    v = jnp.linalg.det(p[:, 1:] - p[:, :1]) / 6.0
+    return jnp.sum(jnp.where(mesh.tet_mask, v, 0.0))
+
+
+def critical_substeps(mesh: TetMesh, config: SimConfig) -> int:
+    """A rough count of substeps to resolve the stiffest edge's oscillation (host helper)."""
+    lengths = np.linalg.norm(np.diff(np.asarray(mesh.vertices)[np.asarray(mesh.edges)], axis=1),
+                             axis=-1)
+    shortest = float(lengths[np.asarray(mesh.edge_mask)].min())
+    wave_speed = math.sqrt(config.young_max / config.density)
+    return max(1, math.ceil(config.dt * wave_speed / shortest))
