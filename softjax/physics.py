@@ -7,7 +7,7 @@ Per substep of `h = dt / substeps`:
 
 1. predict: `v += h (g + f_muscle / m)`, `x += h v`;
 2. project, each a parallel Jacobi pass with constraint averaging and over-relaxation
-   (Macklin et al. 2014): edge lengths (stretching), tet volumes (volume stiffness), then the
+   (Macklin et al. 2014; averaged per constraint so momentum is kept): edge lengths (stretching), tet volumes (volume stiffness), then the
    hanging-node ties, then ground contact with positional Coulomb friction (Macklin 2019);
 3. `v = (x - x_prev) / h`; damp relative velocity along edges.
 
@@ -195,10 +195,13 @@ class SimConfig:
         ground: whether the z = 0 ground plane exists (static).
         smooth_wave: use the sigmoid-smoothed square wave (for gradients) (static).
         wave_temperature: width of the smoothed edges, steps.
+        solver: "gauss_seidel" (graph-coloured, needs `mesh.edge_colours`/`tet_colours`),
+            "jacobi" (averaged, any mesh), or "auto": Gauss-Seidel where the mesh carries a
+            colouring, else Jacobi (static).
     """
 
     dt: float = 1.0 / 60.0
-    substeps: int = 10
+    substeps: int = 4
     gravity: float = 9.81
     density: float = 1000.0
     muscle_force: float = 2.0
@@ -211,6 +214,7 @@ class SimConfig:
     ground: bool = True
     smooth_wave: bool = False
     wave_temperature: float = 2.0
+    solver: str = "auto"
 
     def __post_init__(self):
         if not isinstance(self.substeps, int | np.integer) or self.substeps < 1:
@@ -219,11 +223,14 @@ class SimConfig:
             v = getattr(self, name)
             if _is_concrete_float(v) and not float(v) > 0:
                 raise ValueError(f"SimConfig.{name} must be > 0, got {v!r}")
+        if self.solver not in ("auto", "gauss_seidel", "jacobi"):
+            raise ValueError(f"SimConfig.solver must be 'auto', 'gauss_seidel' or 'jacobi', "
+                             f"got {self.solver!r}")
         if _is_concrete_float(self.poisson) and not 0.0 <= float(self.poisson) < 0.5:
             raise ValueError(f"SimConfig.poisson must be in [0, 0.5), got {self.poisson!r}")
 
 
-_STATIC_CONFIG = ("substeps", "ground", "smooth_wave")
+_STATIC_CONFIG = ("substeps", "ground", "smooth_wave", "solver")
 jax.tree_util.register_dataclass(
     SimConfig,
     data_fields=[f.name for f in dataclasses.fields(SimConfig) if f.name not in _STATIC_CONFIG],
@@ -234,7 +241,12 @@ jax.tree_util.register_dataclass(
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Model:
-    """What does not change during a rollout (brax/MJX's model): topology, rest state, masses."""
+    """What does not change during a rollout (brax/MJX's model): topology, rest state, masses,
+    and the per-body parameters of a population of `P` bodies sharing one mesh.
+
+    Inside the solver the population is the innermost array axis (positions `[V, 3, P]`):
+    every gather and scatter then moves `3 P` contiguous floats, which vectorises on a CPU.
+    """
 
     mesh: TetMesh
     inv_mass: Float[Array, " V"]
@@ -244,8 +256,8 @@ class Model:
     edge_count: Float[Array, " V"]  # edges at each vertex, for Jacobi averaging
     tet_count: Float[Array, " V"]
     tie_count: Float[Array, " V"]
-    material: Material
-    muscles: Muscles | None
+    material: Material  # leaves f[P]
+    muscles: Muscles | None  # leaves [M, P] / pairs [M, 2, P]
     cycle: StiffnessCycle | None
     config: SimConfig
 
@@ -253,16 +265,16 @@ class Model:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class SimState:
-    """What changes: positions (m), velocities (m/s), the step counter, the failure flag."""
+    """What changes: positions `[V, 3, P]` (m), velocities (m/s), the step, failure flags [P]."""
 
-    positions: Float[Array, "V 3"]
-    velocities: Float[Array, "V 3"]
+    positions: Float[Array, "V 3 P"]
+    velocities: Float[Array, "V 3 P"]
     step: Int[Array, ""]
-    failed: Bool[Array, ""]
+    failed: Bool[Array, " P"]
 
 
 class Rollout(NamedTuple):
-    """The result of `simulate`.
+    """The result of `simulate` (one body) or `simulate_population` (leading axis `P`).
 
     Attributes:
         centroid: mass-weighted centroid after each step, `f32[num_steps + 1, 3]` (row 0 is
@@ -292,7 +304,7 @@ def young_modulus(stiffness, config: SimConfig):
 def square_wave(t, period, phase, duty):
     """1.0 while a muscle fires at step `t`, else 0.0 (hard edges)."""
     u = jnp.mod(t - phase, period)
-    return ((t >= phase) & (u < duty * period)).astype(jnp.float32)
+    return ((t >= phase) & (u < duty * period)).astype(jnp.result_type(float))
 
 
 def smooth_square_wave(t, period, phase, duty, temperature):
@@ -310,7 +322,7 @@ def smooth_square_wave(t, period, phase, duty, temperature):
     return on * jax.nn.sigmoid((t - phase) / temperature + 2.0)
 
 
-# ------------------------------------------------------------------ construction
+# ------------------------------------------------------------------ validation
 def _check_mesh(mesh: TetMesh):
     if not isinstance(mesh, TetMesh):
         raise ValueError(f"mesh must be a softjax.mesh.TetMesh, got {type(mesh).__name__}")
@@ -320,69 +332,18 @@ def _check_mesh(mesh: TetMesh):
         if a.ndim != ndim or a.shape[-1] != last:
             raise ValueError(f"mesh.{name} must have shape (n, {last}) for one robot "
                              f"(vmap for a batch), got {a.shape}")
+    if not jnp.issubdtype(mesh.vertices.dtype, jnp.floating):
+        raise ValueError(f"mesh.vertices must be floating point, got {mesh.vertices.dtype}")
 
 
-def init(
-    mesh: TetMesh,
-    material: Material,
-    muscles: Muscles | None = None,
-    stiffness_cycle: StiffnessCycle | None = None,
-    config: SimConfig = SimConfig(),
-    initial_velocity=None,
-) -> tuple[Model, SimState]:
-    """Build the model and the initial state of one robot (jittable; vmap for a batch).
-
-    Args:
-        mesh: one (possibly padded) TetMesh, already placed where it should start.
-        material: scalar `Material`.
-        muscles: optional `Muscles`.
-        stiffness_cycle: optional `StiffnessCycle`.
-        config: `SimConfig`.
-        initial_velocity: optional `f[3]` or `f[V, 3]`, m/s.
-    """
-    _check_mesh(mesh)
-    if muscles is not None:
-        _check_muscles(muscles, mesh)
-    x = mesh.vertices
-    dtype = x.dtype
-    vmask = mesh.vertex_mask.astype(dtype)
-    tmask = mesh.tet_mask.astype(dtype)
-    emask = mesh.edge_mask.astype(dtype)
-    num_v = x.shape[0]
-
-    p = x[mesh.tets]
-    vol = jnp.linalg.det(p[:, 1:] - p[:, :1]) / 6.0 * tmask
-    mass = jnp.zeros(num_v, dtype).at[mesh.tets].add(
-        jnp.broadcast_to((config.density * vol / 4.0)[:, None], mesh.tets.shape))
-    inv_mass = jnp.where(mass > 0, 1.0 / jnp.where(mass > 0, mass, 1.0), 0.0) * vmask
-
-    ea, eb = mesh.edges[:, 0], mesh.edges[:, 1]
-    rest_length = jnp.linalg.norm(x[eb] - x[ea], axis=-1) * emask
-    ones = lambda idx, m: jnp.zeros(num_v, dtype).at[idx].add(
-        jnp.broadcast_to(m[:, None], idx.shape))
-    edge_count = ones(mesh.edges, emask)
-    tet_count = ones(mesh.tets, tmask)
-    tie_count = ones(mesh.ties, mesh.tie_mask.astype(dtype))
-
-    model = Model(mesh=mesh, inv_mass=inv_mass, mass=mass, rest_length=rest_length,
-                  rest_volume=vol, edge_count=jnp.maximum(edge_count, 1.0),
-                  tet_count=jnp.maximum(tet_count, 1.0), tie_count=jnp.maximum(tie_count, 1.0),
-                  material=material, muscles=muscles, cycle=stiffness_cycle, config=config)
-    v = jnp.zeros_like(x)
-    if initial_velocity is not None:
-        v = v + jnp.asarray(initial_velocity, dtype)
-    v = v * vmask[:, None]
-    state = SimState(positions=x, velocities=v, step=jnp.zeros((), jnp.int32),
-                     failed=jnp.zeros((), bool))
-    return model, state
-
-
-def _check_muscles(muscles: Muscles, mesh: TetMesh):
+def _check_muscles(muscles: Muscles, mesh: TetMesh, batched: bool):
     if not isinstance(muscles, Muscles):
         raise ValueError(f"muscles must be physics.Muscles, got {type(muscles).__name__}")
     pairs = muscles.pairs
-    if pairs.ndim != 2 or pairs.shape[-1] != 2:
-        raise ValueError(f"muscles.pairs must have shape (num_muscles, 2), got {pairs.shape}")
+    want = 3 if batched else 2
+    if pairs.ndim != want or pairs.shape[-1] != 2:
+        shape = "(P, num_muscles, 2)" if batched else "(num_muscles, 2)"
+        raise ValueError(f"muscles.pairs must have shape {shape}, got {pairs.shape}")
     if isinstance(pairs, jax.core.Tracer):
         return
     pairs = np.asarray(pairs)
@@ -392,15 +353,244 @@ def _check_muscles(muscles: Muscles, mesh: TetMesh):
     if pairs.size and (pairs.min() < 0 or pairs.max() >= num_v):
         raise ValueError(f"muscles.pairs index vertices {pairs.min()}..{pairs.max()}, "
                          f"but the mesh has {num_v} vertices")
-    if not isinstance(mesh.vertex_mask, jax.core.Tracer):
-        real = np.asarray(mesh.vertex_mask)[pairs]
-        active = np.asarray(muscles.active) if not isinstance(muscles.active, jax.core.Tracer) \
-            else np.ones(len(pairs), bool)
-        if np.any(~real[active]):
+    if not isinstance(mesh.vertex_mask, jax.core.Tracer) and not isinstance(
+            muscles.active, jax.core.Tracer):
+        real = np.asarray(mesh.vertex_mask)[pairs]  # [..., M, 2]
+        active = np.broadcast_to(np.asarray(muscles.active)[..., None], real.shape)
+        if np.any(~real & active):
             raise ValueError("muscles.pairs name padded (masked) vertices of the mesh")
 
 
-# ------------------------------------------------------------------ the step
+# ------------------------------------------------------------------ construction
+def _population(tree, num: int):
+    """Broadcast the leaves of a per-body pytree to a leading axis of `num` bodies."""
+    return jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (num,) + jnp.shape(a)[1:])
+                        if jnp.ndim(a) and jnp.shape(a)[0] == num
+                        else jnp.broadcast_to(jnp.asarray(a), (num,) + jnp.shape(a)), tree)
+
+
+def init(
+    mesh: TetMesh,
+    material: Material,
+    muscles: Muscles | None = None,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    initial_velocity=None,
+    num_bodies: int = 1,
+) -> tuple[Model, SimState]:
+    """Build the model and the initial state of `num_bodies` bodies sharing `mesh`.
+
+    Args:
+        mesh: one (possibly padded) TetMesh, already placed where it should start.
+        material: `Material` with scalar leaves or leaves `f[num_bodies]`.
+        muscles: optional `Muscles`; leaves `[M]`/pairs `[M, 2]` (shared) or with a leading
+            `num_bodies` axis.
+        stiffness_cycle: optional `StiffnessCycle`.
+        config: `SimConfig`.
+        initial_velocity: optional, m/s: `f[3]`, `f[V, 3]` (shared), or `f[P, 3]`,
+            `f[P, V, 3]` with `P = num_bodies` (by number of dimensions: 1, 2 shared, 3).
+        num_bodies: population size `P` (static).
+    """
+    _check_mesh(mesh)
+    x = mesh.vertices
+    dtype = x.dtype
+    vmask = mesh.vertex_mask.astype(dtype)
+    tmask = mesh.tet_mask.astype(dtype)
+    emask = mesh.edge_mask.astype(dtype)
+    num_v = x.shape[0]
+    p = num_bodies
+
+    pos = x[mesh.tets]
+    vol = jnp.linalg.det(pos[:, 1:] - pos[:, :1]) / 6.0 * tmask
+    mass = jnp.zeros(num_v, dtype).at[mesh.tets].add(
+        jnp.broadcast_to((config.density * vol / 4.0)[:, None], mesh.tets.shape))
+    inv_mass = jnp.where(mass > 0, 1.0 / jnp.where(mass > 0, mass, 1.0), 0.0) * vmask
+
+    ea, eb = mesh.edges[:, 0], mesh.edges[:, 1]
+    rest_length = jnp.linalg.norm(x[eb] - x[ea], axis=-1) * emask
+    count = lambda idx, m: jnp.zeros(num_v, dtype).at[idx].add(
+        jnp.broadcast_to(m[:, None], idx.shape))
+
+    material = Material(*(jnp.broadcast_to(jnp.asarray(getattr(material, n), dtype), (p,))
+                          for n in MATERIAL_BOUNDS))
+    if muscles is not None:
+        if muscles.pairs.ndim == 2:
+            muscles = jax.tree.map(lambda a: jnp.broadcast_to(a, (p,) + a.shape), muscles)
+        elif muscles.pairs.shape[0] != p:
+            raise ValueError(f"muscles have a leading axis of {muscles.pairs.shape[0]} bodies, "
+                             f"expected {p}")
+        # bodies innermost, like the positions
+        muscles = Muscles(
+            pairs=jnp.moveaxis(muscles.pairs, 0, -1),
+            period=jnp.asarray(muscles.period, dtype).T, phase=jnp.asarray(muscles.phase, dtype).T,
+            duty=jnp.asarray(muscles.duty, dtype).T, active=muscles.active.T)
+
+    model = Model(mesh=mesh, inv_mass=inv_mass, mass=mass, rest_length=rest_length,
+                  rest_volume=vol, edge_count=jnp.maximum(count(mesh.edges, emask), 1.0),
+                  tet_count=jnp.maximum(count(mesh.tets, tmask), 1.0),
+                  tie_count=jnp.maximum(count(mesh.ties, mesh.tie_mask.astype(dtype)), 1.0),
+                  material=material, muscles=muscles, cycle=stiffness_cycle, config=config)
+    positions = jnp.broadcast_to(x[:, :, None], (num_v, 3, p))
+    v = jnp.zeros((num_v, 3, p), dtype)
+    if initial_velocity is not None:
+        iv = jnp.asarray(initial_velocity, dtype)
+        if iv.ndim == 1:
+            iv = iv[None, :, None]
+        elif iv.ndim == 2 and iv.shape == (num_v, 3):
+            iv = iv[:, :, None]
+        elif iv.ndim == 2 and iv.shape == (p, 3):
+            iv = iv.T[None]
+        elif iv.ndim == 3 and iv.shape == (p, num_v, 3):
+            iv = jnp.moveaxis(iv, 0, -1)
+        else:
+            raise ValueError(f"initial_velocity has shape {iv.shape}; expected (3,), "
+                             f"({num_v}, 3), ({p}, 3) or ({p}, {num_v}, 3)")
+        v = v + iv
+    v = v * vmask[:, None, None]
+    state = SimState(positions=positions, velocities=v, step=jnp.zeros((), jnp.int32),
+                     failed=jnp.zeros((p,), bool))
+    return model, state
+
+
+# ------------------------------------------------------------------ the constraints
+def _cross(a, b):
+    """Cross product over axis 1 of `[..., 3, P]` arrays."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    return jnp.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+
+
+def _safe_div(num, den):
+    return num / jnp.where(den > 0, den, 1.0) * (den > 0)
+
+
+def _edge_corrections(model: Model, x, idx, inv_stiffness, valid):
+    """XPBD correction of the edge rows `idx`: returns ends `a, b` and `dl n` `[W, 3, P]`.
+
+    `inv_stiffness[e, p]` is the edge compliance divided by h² (alpha tilde)."""
+    e, w = model.mesh.edges[idx], model.inv_mass
+    a, b = e[:, 0], e[:, 1]
+    d = x[b] - x[a]  # [W, 3, P]
+    length = jnp.sqrt(jnp.sum(d * d, 1) + 1e-20)  # [W, P]
+    n = d / length[:, None]
+    c = length - model.rest_length[idx][:, None]
+    denom = (w[a] + w[b])[:, None] + inv_stiffness
+    dl = jnp.where(valid[:, None], _safe_div(c, denom), 0.0)
+    return a, b, dl[:, None] * n
+
+
+def _volume_corrections(model: Model, x, idx, inv_stiffness, valid):
+    """XPBD correction of the volume constraints of tet rows `idx`: `[W, 4, 3, P]`."""
+    t, w = model.mesh.tets[idx], model.inv_mass
+    p = x[t]  # [W, 4, 3, P]
+    d1, d2, d3 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    g1, g2, g3 = _cross(d2, d3) / 6.0, _cross(d3, d1) / 6.0, _cross(d1, d2) / 6.0
+    grads = jnp.stack([-(g1 + g2 + g3), g1, g2, g3], axis=1)  # [W, 4, 3, P]
+    vol = jnp.sum(d1 * g1, 1)  # [W, P]
+    wt = w[t]  # [W, 4]
+    denom = jnp.einsum("wk,wkp->wp", wt, jnp.sum(grads * grads, 2)) + inv_stiffness
+    dl = jnp.where(valid[:, None], -_safe_div(vol - model.rest_volume[idx][:, None], denom), 0.0)
+    return t, (wt[:, :, None] * dl[:, None])[:, :, None] * grads
+
+
+def _colour_pass(table, x, body):
+    """Gauss-Seidel over the colours of `table`: one colour's constraints share no vertex,
+    so they are projected together with no averaging; colours go one after another."""
+    def colour(x, idx):
+        valid = idx >= 0
+        return body(x, jnp.maximum(idx, 0), valid), None
+
+    return jax.lax.scan(colour, x, table)[0]
+
+
+def _gs_edges(model: Model, x, edge_alpha):
+    w = model.inv_mass
+
+    def body(x, idx, valid):
+        a, b, corr = _edge_corrections(model, x, idx, edge_alpha(idx),
+                                       valid & model.mesh.edge_mask[idx])
+        return x.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+
+    return _colour_pass(model.mesh.edge_colours, x, body)
+
+
+def _gs_volumes(model: Model, x, volume_alpha):
+    def body(x, idx, valid):
+        t, corr = _volume_corrections(model, x, idx, volume_alpha(idx),
+                                      valid & model.mesh.tet_mask[idx])
+        return x.at[t].add(corr)
+
+    return _colour_pass(model.mesh.tet_colours, x, body)
+
+
+def _jacobi_edges(model: Model, x, edge_alpha):
+    """All edges at once; each constraint's correction is scaled by `omega / n` with `n` the
+    larger vertex degree of its ends: averaged per constraint, not per vertex, so the
+    corrections stay equal and opposite and linear momentum is conserved exactly."""
+    w, cnt = model.inv_mass, model.edge_count
+    idx = jnp.arange(model.mesh.edges.shape[0])
+    a, b, corr = _edge_corrections(model, x, idx, edge_alpha(idx), model.mesh.edge_mask)
+    corr = corr * (model.config.omega / jnp.maximum(cnt[a], cnt[b]))[:, None, None]
+    return x.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+
+
+def _jacobi_volumes(model: Model, x, volume_alpha):
+    idx = jnp.arange(model.mesh.tets.shape[0])
+    t, corr = _volume_corrections(model, x, idx, volume_alpha(idx), model.mesh.tet_mask)
+    scale = model.config.omega / jnp.max(model.tet_count[t], axis=-1)
+    return x.at[t].add(corr * scale[:, None, None, None])
+
+
+def _project_ties(model: Model, x):
+    """Hold each hanging node at the midpoint of its edge (a hard constraint, Jacobi)."""
+    ties, w = model.mesh.ties, model.inv_mass
+    h, a, b = ties[:, 0], ties[:, 1], ties[:, 2]
+    c = x[h] - 0.5 * (x[a] + x[b])  # [N, 3, P]
+    denom = w[h] + 0.25 * (w[a] + w[b])
+    s = jnp.where(model.mesh.tie_mask, _safe_div(1.0, denom), 0.0)
+    s = s / jnp.max(model.tie_count[ties], axis=-1)
+    corr = s[:, None, None] * c
+    col = lambda i: w[i][:, None, None]
+    return (x.at[h].add(-col(h) * corr).at[a].add(0.5 * col(a) * corr)
+            .at[b].add(0.5 * col(b) * corr))
+
+
+def _ground_contact(model: Model, x, x_prev, friction):
+    """Push vertices out of the ground and apply positional Coulomb friction (Macklin 2019):
+    a contact's tangential motion within this substep is cancelled while it is below
+    `mu_s * depth` (static), else reduced by `mu_k * depth` (kinetic)."""
+    z = x[:, 2]  # [V, P]
+    depth = jnp.maximum(-z, 0.0)
+    contact = (depth > 0) & (model.inv_mass > 0)[:, None]
+    dxt = x[:, :2] - x_prev[:, :2]  # [V, 2, P]
+    dist = jnp.sqrt(jnp.sum(dxt * dxt, 1) + 1e-24)
+    mu_k = friction[None]
+    mu_s = mu_k * model.config.static_friction_scale
+    static = dist < mu_s * depth
+    scale = jnp.where(static, 1.0, jnp.minimum(mu_k * depth / dist, 1.0))
+    xy = x[:, :2] - jnp.where(contact, scale, 0.0)[:, None] * dxt
+    return jnp.concatenate([xy, jnp.where(contact, 0.0, z)[:, None]], axis=1)
+
+
+def _damp(model: Model, x, v, rate, h):
+    """Reduce each edge's relative velocity along the edge by a factor `exp(-rate h)`.
+
+    Summed, not averaged, so each edge damps at the stated rate; scaled down only where the
+    edges at a vertex would together remove more than its whole velocity. The scale is per
+    edge, so the impulses stay equal and opposite and momentum is kept."""
+    e, w, cnt = model.mesh.edges, model.inv_mass, model.edge_count
+    a, b = e[:, 0], e[:, 1]
+    d = x[b] - x[a]
+    n = d / jnp.sqrt(jnp.sum(d * d, 1, keepdims=True) + 1e-20)
+    rel = jnp.sum((v[b] - v[a]) * n, 1)  # [E, P]
+    fraction = 1.0 - jnp.exp(-rate * h)  # [P]
+    k = fraction[None] * jnp.where(model.mesh.edge_mask[:, None], rel, 0.0)
+    k = k * _safe_div(1.0, w[a] + w[b])[:, None]
+    k = k / jnp.maximum(1.0, fraction[None] * jnp.maximum(cnt[a], cnt[b])[:, None])
+    corr = k[:, None] * n
+    return v.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+
+
 def _stiffness_factor(model: Model, t):
     if model.cycle is None:
         return 1.0
@@ -415,92 +605,25 @@ def _muscle_forces(model: Model, x, t):
         on = smooth_square_wave(t, m.period, m.phase, m.duty, cfg.wave_temperature)
     else:
         on = square_wave(t, m.period, m.phase, m.duty)
-    on = on * m.active
-    a, b = m.pairs[:, 0], m.pairs[:, 1]
-    d = x[b] - x[a]
+    on = on * m.active  # [M, P]
+    body = jnp.arange(x.shape[-1])[None, :]
+    a, b = m.pairs[:, 0], m.pairs[:, 1]  # [M, P]
+    d = x[b, :, body] - x[a, :, body]  # [M, P, 3]
     u = d / jnp.sqrt(jnp.sum(d * d, -1, keepdims=True) + 1e-12)
-    f = (cfg.muscle_force * on)[:, None] * u
-    return jnp.zeros_like(x).at[a].add(f).at[b].add(-f)
+    f = (cfg.muscle_force * on)[..., None] * u
+    return jnp.zeros_like(x).at[a, :, body].add(f).at[b, :, body].add(-f)
 
 
-def _project_edges(model: Model, x, alpha_tilde):
-    e, w = model.mesh.edges, model.inv_mass
-    a, b = e[:, 0], e[:, 1]
-    d = x[b] - x[a]
-    length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-20)
-    n = d / length[:, None]
-    c = length - model.rest_length
-    denom = w[a] + w[b] + alpha_tilde
-    dl = jnp.where(model.mesh.edge_mask, c / jnp.where(denom > 0, denom, 1.0), 0.0)
-    corr = dl[:, None] * n
-    dx = jnp.zeros_like(x).at[a].add(w[a][:, None] * corr).at[b].add(-w[b][:, None] * corr)
-    return x + model.config.omega * dx / model.edge_count[:, None]
-
-
-def _project_volumes(model: Model, x, alpha_tilde):
-    t, w = model.mesh.tets, model.inv_mass
-    p = x[t]
-    d1, d2, d3 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
-    g1 = jnp.cross(d2, d3) / 6.0
-    g2 = jnp.cross(d3, d1) / 6.0
-    g3 = jnp.cross(d1, d2) / 6.0
-    g0 = -(g1 + g2 + g3)
-    grads = jnp.stack([g0, g1, g2, g3], axis=1)  # [T, 4, 3]
-    vol = jnp.sum(d1 * g1, -1)
-    wt = w[t]  # [T, 4]
-    denom = jnp.sum(wt * jnp.sum(grads * grads, -1), -1) + alpha_tilde
-    dl = -(vol - model.rest_volume) / jnp.where(denom > 0, denom, 1.0)
-    dl = jnp.where(model.mesh.tet_mask, dl, 0.0)
-    corr = (wt * dl[:, None])[..., None] * grads
-    dx = jnp.zeros_like(x).at[t].add(corr)
-    return x + model.config.omega * dx / model.tet_count[:, None]
-
-
-def _project_ties(model: Model, x):
-    """Hold each hanging node at the midpoint of its edge (a hard constraint)."""
-    ties, w = model.mesh.ties, model.inv_mass
-    h, a, b = ties[:, 0], ties[:, 1], ties[:, 2]
-    c = x[h] - 0.5 * (x[a] + x[b])
-    denom = w[h] + 0.25 * (w[a] + w[b])
-    s = jnp.where(model.mesh.tie_mask & (denom > 0), 1.0 / jnp.where(denom > 0, denom, 1.0), 0.0)
-    corr = (s[:, None] * c)
-    dx = (jnp.zeros_like(x).at[h].add(-w[h][:, None] * corr)
-          .at[a].add(0.5 * w[a][:, None] * corr).at[b].add(0.5 * w[b][:, None] * corr))
-    return x + dx / model.tie_count[:, None]
-
-
-def _ground_contact(model: Model, x, x_prev, friction):
-    """Push vertices out of the ground and apply positional Coulomb friction (Macklin 2019):
-    tangential motion of a contact within this substep is cancelled while it is below
-    `mu_s * depth` (static), else reduced by `mu_k * depth` (kinetic)."""
-    depth = jnp.maximum(-x[:, 2], 0.0)
-    contact = (depth > 0) & (model.inv_mass > 0)
-    x = x.at[:, 2].set(jnp.where(contact, 0.0, x[:, 2]))
-    dxt = (x - x_prev)[:, :2]
-    dist = jnp.sqrt(jnp.sum(dxt * dxt, -1) + 1e-24)
-    mu_k = friction
-    mu_s = friction * model.config.static_friction_scale
-    static = dist < mu_s * depth
-    scale = jnp.where(static, 1.0, jnp.minimum(mu_k * depth / dist, 1.0))
-    xy = x[:, :2] - jnp.where(contact, scale, 0.0)[:, None] * dxt
-    return jnp.concatenate([xy, x[:, 2:]], axis=-1)
-
-
-def _damp(model: Model, x, v, rate, h):
-    e, w = model.mesh.edges, model.inv_mass
-    a, b = e[:, 0], e[:, 1]
-    d = x[b] - x[a]
-    n = d / jnp.sqrt(jnp.sum(d * d, -1, keepdims=True) + 1e-20)
-    rel = jnp.sum((v[b] - v[a]) * n, -1)
-    wsum = w[a] + w[b]
-    fraction = 1.0 - jnp.exp(-rate * h)
-    k = fraction * jnp.where(model.mesh.edge_mask & (wsum > 0),
-                             rel / jnp.where(wsum > 0, wsum, 1.0), 0.0)
-    corr = k[:, None] * n
-    dv = jnp.zeros_like(v).at[a].add(w[a][:, None] * corr).at[b].add(-w[b][:, None] * corr)
-    # Summed, not averaged, so each edge damps at the stated rate; the sum is only scaled
-    # down where the edges at a vertex would together remove more than its whole velocity.
-    return v + dv / jnp.maximum(1.0, fraction * model.edge_count)[:, None]
+def _solver(model: Model):
+    """The edge and volume projections chosen by `config.solver` (a static choice)."""
+    coloured = model.mesh.edge_colours is not None and model.mesh.tet_colours is not None
+    solver = model.config.solver
+    if solver == "gauss_seidel" and not coloured:
+        raise ValueError("SimConfig.solver='gauss_seidel' needs a mesh with edge_colours and "
+                         "tet_colours (TetMesh.build derives them); use 'jacobi' or 'auto'")
+    if solver == "gauss_seidel" or (solver == "auto" and coloured):
+        return _gs_edges, _gs_volumes
+    return _jacobi_edges, _jacobi_volumes
 
 
 def step(model: Model, state: SimState) -> SimState:
@@ -509,20 +632,24 @@ def step(model: Model, state: SimState) -> SimState:
     h = cfg.dt / cfg.substeps
     t = state.step.astype(state.positions.dtype)
 
-    # Material for this frame: the stiffness cycle scales both stiffnesses.
+    # Material for this frame: the stiffness cycle scales both stiffnesses; compliances are
+    # separable (per constraint × per body), so they are formed per colour on the fly.
     factor = _stiffness_factor(model, t)
-    e_stretch = young_modulus(mat.stretching_stiffness * factor, cfg)
-    e_volume = young_modulus(mat.volume_stiffness * factor, cfg)
-    bulk = e_volume / (3.0 * (1.0 - 2.0 * cfg.poisson))
-    alpha_edge = 1.0 / (e_stretch * jnp.maximum(model.rest_length, 1e-9)) / h**2
-    alpha_vol = jnp.abs(model.rest_volume) / bulk / h**2
+    inv_young = 1.0 / young_modulus(mat.stretching_stiffness * factor, cfg)  # [P]
+    inv_bulk = 3.0 * (1.0 - 2.0 * cfg.poisson) / young_modulus(mat.volume_stiffness * factor,
+                                                               cfg)
+    edge_geom = 1.0 / jnp.maximum(model.rest_length, 1e-9) / h**2
+    vol_geom = jnp.abs(model.rest_volume) / h**2
+    edge_alpha = lambda idx: edge_geom[idx][:, None] * inv_young[None]
+    volume_alpha = lambda idx: vol_geom[idx][:, None] * inv_bulk[None]
     damping = mat.damping * cfg.damping_rate
+    project_edges, project_volumes = _solver(model)
 
     # External accelerations are constant over a frame (muscles switch per step, as in PhysX).
+    moving = (model.inv_mass > 0)[:, None, None]
     accel = jnp.zeros_like(state.positions).at[:, 2].add(-cfg.gravity)
     if model.muscles is not None:
-        accel = accel + _muscle_forces(model, state.positions, t) * model.inv_mass[:, None]
-    moving = (model.inv_mass > 0)[:, None]
+        accel = accel + _muscle_forces(model, state.positions, t) * model.inv_mass[:, None, None]
     accel = accel * moving
 
     def substep(_, xv):
@@ -530,8 +657,8 @@ def step(model: Model, state: SimState) -> SimState:
         v = v + h * accel
         x_prev = x
         x = x + h * v
-        x = _project_edges(model, x, alpha_edge)
-        x = _project_volumes(model, x, alpha_vol)
+        x = project_edges(model, x, edge_alpha)
+        x = project_volumes(model, x, volume_alpha)
         x = _project_ties(model, x)
         if cfg.ground:
             x = _ground_contact(model, x, x_prev, mat.friction)
@@ -540,8 +667,8 @@ def step(model: Model, state: SimState) -> SimState:
         return x, v
 
     x, v = jax.lax.fori_loop(0, cfg.substeps, substep, (state.positions, state.velocities))
-    ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.abs(x) < 1e3)
-    ok = ok & ~state.failed
+    ok = jnp.all(jnp.isfinite(x), (0, 1)) & jnp.all(jnp.isfinite(v), (0, 1))
+    ok = ok & jnp.all(jnp.abs(x) < 1e3, (0, 1)) & ~state.failed
     # A failed body is frozen at its last good state so it never poisons later arithmetic.
     x = jnp.where(ok, x, state.positions)
     v = jnp.where(ok, v, jnp.zeros_like(v))
@@ -549,9 +676,98 @@ def step(model: Model, state: SimState) -> SimState:
 
 
 def centroid(model: Model, positions):
-    """Mass-weighted centroid of the real vertices, m."""
+    """Mass-weighted centroid of the real vertices, `[P, 3]` (m)."""
     m = model.mass
-    return jnp.sum(positions * m[:, None], 0) / jnp.maximum(jnp.sum(m), 1e-12)
+    return (jnp.einsum("v,vcp->pc", m, positions) / jnp.maximum(jnp.sum(m), 1e-12))
+
+
+def _check_steps(num_steps, record_every):
+    if not isinstance(num_steps, int | np.integer) or num_steps < 0:
+        raise ValueError(f"num_steps must be a non-negative int (static), got {num_steps!r}")
+    if record_every is not None and (not isinstance(record_every, int | np.integer)
+                                     or record_every < 1):
+        raise ValueError(f"record_every must be a positive int or None, got {record_every!r}")
+
+
+def _rollout(model: Model, state: SimState, num_steps: int, record_every: int | None):
+    c0 = centroid(model, state.positions)
+
+    def one(state, _):
+        state = step(model, state)
+        return state, centroid(model, state.positions)
+
+    frames = None
+    if record_every is None:
+        state, cs = jax.lax.scan(one, state, None, length=num_steps)
+    else:
+        num_frames = num_steps // record_every
+
+        def chunk(state, _):
+            state, cs = jax.lax.scan(one, state, None, length=record_every)
+            return state, (cs, state.positions)
+
+        x0 = state.positions
+        state, (cs, frames) = jax.lax.scan(chunk, state, None, length=num_frames)
+        cs = cs.reshape((-1,) + cs.shape[2:])
+        frames = jnp.concatenate([x0[None], frames], 0)  # [F, V, 3, P]
+        rest = num_steps - num_frames * record_every
+        if rest:
+            state, cs_rest = jax.lax.scan(one, state, None, length=rest)
+            cs = jnp.concatenate([cs, cs_rest], 0)
+    centroids = jnp.concatenate([c0[None], cs], 0)  # [S + 1, P, 3]
+    return Rollout(
+        centroid=jnp.moveaxis(centroids, 1, 0),
+        positions=jnp.moveaxis(state.positions, -1, 0),
+        velocities=jnp.moveaxis(state.velocities, -1, 0),
+        failed=state.failed,
+        frames=None if frames is None else jnp.moveaxis(frames, -1, 0),
+    )
+
+
+def simulate_population(
+    mesh: TetMesh,
+    material: Material,
+    num_steps: int,
+    muscles: Muscles | None = None,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    initial_velocity=None,
+    record_every: int | None = None,
+    num_bodies: int | None = None,
+) -> Rollout:
+    """Simulate a population of bodies that share one mesh, the population innermost.
+
+    The same result as `jax.vmap(simulate)` over materials and muscles (tested), laid out so
+    that it runs several times faster on a CPU. The population size is taken from the
+    material's or the muscles' leading axis (or `num_bodies`).
+
+    Args:
+        mesh: the shared (unbatched) TetMesh.
+        material: `Material` with leaves `f[P]` (or scalars, shared).
+        num_steps: frames to simulate (static).
+        muscles: optional `Muscles` with leaves `[P, M]`, pairs `[P, M, 2]` (or unbatched).
+        stiffness_cycle, config, initial_velocity, record_every: as in `simulate`.
+
+    Returns:
+        A `Rollout` whose fields have a leading axis `P`.
+    """
+    _check_steps(num_steps, record_every)
+    if num_bodies is None:
+        sizes = [jnp.shape(getattr(material, n))[0] for n in MATERIAL_BOUNDS
+                 if jnp.ndim(getattr(material, n))]
+        if muscles is not None and muscles.pairs.ndim == 3:
+            sizes.append(muscles.pairs.shape[0])
+        if not sizes:
+            raise ValueError("simulate_population: give batched materials or muscles, or "
+                             "num_bodies")
+        if len(set(sizes)) != 1:
+            raise ValueError(f"simulate_population: population sizes disagree: {sizes}")
+        num_bodies = sizes[0]
+    if muscles is not None:
+        _check_muscles(muscles, mesh, batched=muscles.pairs.ndim == 3)
+    model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity,
+                        num_bodies=num_bodies)
+    return _rollout(model, state, num_steps, record_every)
 
 
 def simulate(
@@ -566,45 +782,42 @@ def simulate(
 ) -> Rollout:
     """Simulate one robot for `num_steps` frames; returns centroids and the final state.
 
-    Memory does not grow with `num_steps` beyond the centroids (and `frames` when
-    `record_every` is set). `num_steps` and `record_every` are static under `jit`.
+    Pure, jittable, differentiable and vmappable (over meshes of one padded shape, materials,
+    muscles). Memory does not grow with `num_steps` beyond the centroids (and `frames` when
+    `record_every` is set). `num_steps` and `record_every` are static under `jit`. For a
+    population sharing one mesh, `simulate_population` gives the same numbers faster.
+
+    Args:
+        mesh: one TetMesh (padded or not), placed where it starts (see
+            `mesh.place_on_ground`).
+        material: `Material` with scalar leaves.
+        num_steps: frames of `config.dt` (static).
+        muscles: optional `Muscles` (leaves `[M]`, pairs `[M, 2]`).
+        stiffness_cycle: optional `StiffnessCycle`.
+        config: `SimConfig`.
+        initial_velocity: optional `f[3]` or `f[V, 3]`, m/s.
+        record_every: record the positions every this many steps (static), or None.
 
     Example:
         >>> sim = jax.jit(physics.simulate, static_argnames=("num_steps", "record_every"))
         >>> batch = jax.vmap(sim, in_axes=(None, 0, None))  # over materials
     """
-    if not isinstance(num_steps, int | np.integer) or num_steps < 0:
-        raise ValueError(f"num_steps must be a non-negative int (static), got {num_steps!r}")
-    if record_every is not None and (not isinstance(record_every, int | np.integer)
-                                     or record_every < 1):
-        raise ValueError(f"record_every must be a positive int or None, got {record_every!r}")
+    _check_steps(num_steps, record_every)
+    for n in MATERIAL_BOUNDS:
+        if jnp.ndim(getattr(material, n)) != 0:
+            raise ValueError(f"simulate takes one body: material.{n} must be a scalar, got shape "
+                             f"{jnp.shape(getattr(material, n))} (use jax.vmap or "
+                             f"simulate_population for a batch)")
+    if muscles is not None:
+        _check_muscles(muscles, mesh, batched=False)
+    if initial_velocity is not None:
+        iv = jnp.asarray(initial_velocity)
+        if iv.shape not in ((3,), (mesh.vertices.shape[0], 3)):
+            raise ValueError(f"initial_velocity has shape {iv.shape}; expected (3,) or "
+                             f"({mesh.vertices.shape[0]}, 3)")
     model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity)
-    c0 = centroid(model, state.positions)
-
-    def one(state, _):
-        state = step(model, state)
-        return state, centroid(model, state.positions)
-
-    if record_every is None:
-        state, cs = jax.lax.scan(one, state, None, length=num_steps)
-        frames = None
-    else:
-        num_frames = num_steps // record_every
-
-        def chunk(state, _):
-            state, cs = jax.lax.scan(one, state, None, length=record_every)
-            return state, (cs, state.positions)
-
-        state, (cs, frames) = jax.lax.scan(chunk, state, None, length=num_frames)
-        cs = cs.reshape(-1, 3)
-        frames = jnp.concatenate([model.mesh.vertices[None], frames], 0)
-        rest = num_steps - num_frames * record_every
-        if rest:
-            state, cs_rest = jax.lax.scan(one, state, None, length=rest)
-            cs = jnp.concatenate([cs, cs_rest], 0)
-    centroids = jnp.concatenate([c0[None], cs], 0)
-    return Rollout(centroid=centroids, positions=state.positions, velocities=state.velocities,
-                   failed=state.failed, frames=frames)
+    out = _rollout(model, state, num_steps, record_every)
+    return jax.tree.map(lambda a: a[0], out)
 
 
 def volume(mesh: TetMesh, positions=None):
@@ -613,12 +826,3 @@ def volume(mesh: TetMesh, positions=None):
     p = x[mesh.tets]
     v = jnp.linalg.det(p[:, 1:] - p[:, :1]) / 6.0
     return jnp.sum(jnp.where(mesh.tet_mask, v, 0.0))
-
-
-def critical_substeps(mesh: TetMesh, config: SimConfig) -> int:
-    """A rough count of substeps to resolve the stiffest edge's oscillation (host helper)."""
-    lengths = np.linalg.norm(np.diff(np.asarray(mesh.vertices)[np.asarray(mesh.edges)], axis=1),
-                             axis=-1)
-    shortest = float(lengths[np.asarray(mesh.edge_mask)].min())
-    wave_speed = math.sqrt(config.young_max / config.density)
-    return max(1, math.ceil(config.dt * wave_speed / shortest))

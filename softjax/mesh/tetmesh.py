@@ -44,6 +44,10 @@ class TetMesh:
         ties: hanging nodes `(h, a, b)`: vertex `h` is held at the midpoint of edge `(a, b)`
             of a neighbouring tet that was not subdivided, `i32[max_ties, 3]`.
         tie_mask: `bool[max_ties]`.
+        edge_colours: optional graph colouring of the edges for the Gauss-Seidel solver:
+            row `c` lists the edge rows of colour `c` (no two share a vertex), padded with -1.
+        tet_colours: likewise for the tets. Both None where the colouring was not derived
+            (e.g. inside the jittable growth); the solver then falls back to Jacobi.
     """
 
     vertices: Float[Array, "max_vertices 3"]
@@ -56,6 +60,8 @@ class TetMesh:
     face_mask: Bool[Array, " max_faces"]
     ties: Int[Array, "max_ties 3"]
     tie_mask: Bool[Array, " max_ties"]
+    edge_colours: Int[Array, "num_edge_colours edge_colour_width"] | None = None
+    tet_colours: Int[Array, "num_tet_colours tet_colour_width"] | None = None
 
     # ---------------------------------------------------------------- construction (host)
     @classmethod
@@ -91,6 +97,8 @@ class TetMesh:
         edges = unique_edges(tets)
         faces = exposed_faces(tets)
         num_v = len(vertices)
+        edge_colours = colour_constraints(edges, num_v)
+        tet_colours = colour_constraints(tets, num_v)
         return cls(
             vertices=jnp.asarray(vertices, dtype=jnp.float32),
             tets=jnp.asarray(tets, dtype=jnp.int32),
@@ -102,6 +110,8 @@ class TetMesh:
             face_mask=jnp.ones(len(faces), dtype=bool),
             ties=jnp.asarray(ties, dtype=jnp.int32),
             tie_mask=jnp.ones(len(ties), dtype=bool),
+            edge_colours=jnp.asarray(edge_colours),
+            tet_colours=jnp.asarray(tet_colours),
         )
 
     # ---------------------------------------------------------------- sizes
@@ -141,7 +151,69 @@ class TetMesh:
             face_mask=jnp.ones(int(np.sum(self.face_mask)), dtype=bool),
             ties=jnp.asarray(pick(self.ties, self.tie_mask), dtype=jnp.int32).reshape(-1, 3),
             tie_mask=jnp.ones(int(np.sum(self.tie_mask)), dtype=bool),
+            edge_colours=None if self.edge_colours is None else _compact_colours(
+                self.edge_colours, self.edge_mask),
+            tet_colours=None if self.tet_colours is None else _compact_colours(
+                self.tet_colours, self.tet_mask),
         )
+
+
+def _compact_colours(colours, mask):
+    """Colour table restricted to real rows, renumbered as `compact` renumbers them."""
+    mask = np.asarray(mask)
+    remap = np.where(mask, np.cumsum(mask) - 1, -1)
+    c = np.asarray(colours)
+    out = np.where(c >= 0, remap[np.maximum(c, 0)], -1)
+    return jnp.asarray(_pack_colour_rows(out), dtype=jnp.int32)
+
+
+def _pack_colour_rows(table) -> np.ndarray:
+    """Move the -1 padding of each colour row to its end and drop empty colours/columns."""
+    rows = [r[r >= 0] for r in np.asarray(table)]
+    rows = [r for r in rows if len(r)]
+    width = max((len(r) for r in rows), default=1)
+    out = np.full((max(len(rows), 1), width), -1, dtype=np.int32)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out
+
+
+def colour_constraints(rows, num_vertices: int) -> np.ndarray:
+    """Greedy graph colouring of constraints so that no two of one colour share a vertex.
+
+    Constraints of one colour can then be projected at once without conflicting writes
+    (Gauss-Seidel between colours, parallel within one).
+
+    Args:
+        rows: `i[num_constraints, k]` vertex indices of each constraint.
+        num_vertices: number of vertices.
+
+    Returns:
+        `i32[num_colours, width]`: row `c` lists the constraints of colour `c`, padded with -1.
+    """
+    rows = np.asarray(rows)
+    if len(rows) == 0:
+        return np.full((1, 1), -1, dtype=np.int32)
+    # used[v] is a bitmask of the colours already taken at vertex v (Python ints: unbounded).
+    used = [0] * num_vertices
+    colour = np.empty(len(rows), dtype=np.int64)
+    for i, r in enumerate(rows.tolist()):
+        taken = 0
+        for v in r:
+            taken |= used[v]
+        c = (~taken & (taken + 1)).bit_length() - 1  # lowest free colour
+        colour[i] = c
+        bit = 1 << c
+        for v in r:
+            used[v] |= bit
+    order = np.argsort(colour, kind="stable")
+    counts = np.bincount(colour)
+    out = np.full((len(counts), counts.max()), -1, dtype=np.int32)
+    start = 0
+    for c, n in enumerate(counts):
+        out[c, :n] = order[start : start + n]
+        start += n
+    return out
 
 
 # -------------------------------------------------------------------- host-side topology
@@ -199,6 +271,7 @@ def pad(
     max_edges: int | None = None,
     max_faces: int | None = None,
     max_ties: int | None = None,
+    colour_shapes: tuple[tuple[int, int], tuple[int, int]] | None = None,
 ) -> TetMesh:
     """Pad a mesh (host) to fixed capacities so meshes of different sizes batch together.
 
@@ -224,8 +297,21 @@ def pad(
     edges, edge_mask = padded(m.edges, m.edge_mask, max_edges, "edges")
     faces, face_mask = padded(m.faces, m.face_mask, max_faces, "faces")
     ties, tie_mask = padded(m.ties, m.tie_mask, max_ties, "ties")
+    edge_colours, tet_colours = m.edge_colours, m.tet_colours
+    if colour_shapes is not None and edge_colours is not None:
+        edge_colours = _pad_table(edge_colours, colour_shapes[0], "edge_colours")
+        tet_colours = _pad_table(tet_colours, colour_shapes[1], "tet_colours")
     return TetMesh(vertices, tets, vertex_mask, tet_mask, edges, edge_mask, faces, face_mask,
-                   ties, tie_mask)
+                   ties, tie_mask, edge_colours, tet_colours)
+
+
+def _pad_table(table, shape, name):
+    table = np.asarray(table)
+    if table.shape[0] > shape[0] or table.shape[1] > shape[1]:
+        raise ValueError(f"{name}: a colour table of shape {table.shape} does not fit {shape}")
+    out = np.full(shape, -1, dtype=np.int32)
+    out[: table.shape[0], : table.shape[1]] = table
+    return jnp.asarray(out)
 
 
 def stack(meshes) -> TetMesh:
