@@ -6,9 +6,11 @@ one constraint iteration each (Macklin et al. 2019, *Small Steps in Physics Simu
 Per substep of `h = dt / substeps`:
 
 1. predict: `v += h (g + f_muscle / m)`, `x += h v`;
-2. project, each a parallel Jacobi pass with constraint averaging and over-relaxation
-   (Macklin et al. 2014; averaged per constraint so momentum is kept): edge lengths (stretching), tet volumes (volume stiffness), then the
-   hanging-node ties, then ground contact with positional Coulomb friction (Macklin 2019);
+2. project edge lengths (stretching), then tet volumes (volume stiffness), each as
+   graph-coloured Gauss-Seidel (constraints of one colour share no vertex, so a colour is
+   one parallel pass) or, for meshes without a colouring, averaged Jacobi with
+   over-relaxation (Macklin et al. 2014); then the hanging-node ties; then ground contact
+   with positional Coulomb friction (Macklin 2019);
 3. `v = (x - x_prev) / h`; damp relative velocity along edges.
 
 Every vertex has the lumped mass `density * volume / 4` of each tet it belongs to; padded
@@ -38,7 +40,6 @@ From the paper's unit-less PhysX parameters to physical ones (why, in brief):
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import NamedTuple
 
 import jax
@@ -195,6 +196,10 @@ class SimConfig:
         ground: whether the z = 0 ground plane exists (static).
         smooth_wave: use the sigmoid-smoothed square wave (for gradients) (static).
         wave_temperature: width of the smoothed edges, steps.
+        edge_stiffness_scale: an edge's spring stiffness is `scale * E * L`; the lattice of
+            edges and volume constraints is stiffer than a continuum of modulus `E`, and 0.2
+            brings the measured self-weight sag of a block to the continuum's `rho g H / 2E`
+            within about 30 % (see tests/test_physics.py).
         solver: "gauss_seidel" (graph-coloured, needs `mesh.edge_colours`/`tet_colours`),
             "jacobi" (averaged, any mesh), or "auto": Gauss-Seidel where the mesh carries a
             colouring, else Jacobi (static).
@@ -215,6 +220,7 @@ class SimConfig:
     smooth_wave: bool = False
     wave_temperature: float = 2.0
     solver: str = "auto"
+    edge_stiffness_scale: float = 0.2
 
     def __post_init__(self):
         if not isinstance(self.substeps, int | np.integer) or self.substeps < 1:
@@ -638,7 +644,7 @@ def step(model: Model, state: SimState) -> SimState:
     inv_young = 1.0 / young_modulus(mat.stretching_stiffness * factor, cfg)  # [P]
     inv_bulk = 3.0 * (1.0 - 2.0 * cfg.poisson) / young_modulus(mat.volume_stiffness * factor,
                                                                cfg)
-    edge_geom = 1.0 / jnp.maximum(model.rest_length, 1e-9) / h**2
+    edge_geom = 1.0 / (cfg.edge_stiffness_scale * jnp.maximum(model.rest_length, 1e-9)) / h**2
     vol_geom = jnp.abs(model.rest_volume) / h**2
     edge_alpha = lambda idx: edge_geom[idx][:, None] * inv_young[None]
     volume_alpha = lambda idx: vol_geom[idx][:, None] * inv_bulk[None]

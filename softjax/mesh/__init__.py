@@ -1,5 +1,27 @@
 """Tetrahedral meshes: the `TetMesh` pytree, shape generators, import and export."""
 
+from softjax.mesh.io import (  # noqa: F401, E402
+    from_surface,
+    save_pvd,
+    save_stl,
+    save_vtu,
+    surface,
+)
+from softjax.mesh.muscles import (  # noqa: F401, E402
+    gait_material_muscles,
+    gait_muscle_initial,
+    mirror_pairs_error,
+    muscles_to_mesh,
+    nearest_vertex,
+    surface_vertices,
+)
+from softjax.mesh.shapes import (  # noqa: F401, E402
+    RESOLUTIONS,
+    box,
+    caterpillar,
+    lozenge,
+    voxels,
+)
 from softjax.mesh.tetmesh import (  # noqa: F401
     TET_EDGES,
     TET_FACES,
@@ -13,3 +35,4 @@ from softjax.mesh.tetmesh import (  # noqa: F401
     translate,
     unique_edges,
 )
+from softjax.mesh.validate import validate  # noqa: F401, E402

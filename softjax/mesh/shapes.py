@@ -52,8 +52,11 @@ def _grid_tets(occupancy, tets_per_cube):
     return np.take_along_axis(corner_ids, local.reshape(len(cubes), -1), axis=1).reshape(-1, 4)
 
 
-def _voxelise(occupancy, xs, ys, zs, tets_per_cube) -> TetMesh:
-    """Tet mesh of the filled cubes of a grid whose vertex planes are at `xs`, `ys`, `zs`."""
+def _voxelise(occupancy, xs, ys, zs, tets_per_cube, ground=False) -> TetMesh:
+    """Tet mesh of the filled cubes of a grid whose vertex planes are at `xs`, `ys`, `zs`.
+
+    With `ground`, the mesh is moved down or up so that its lowest vertex is at z = 0.
+    """
     occupancy = np.asarray(occupancy, dtype=bool)
     if not occupancy.any():
         raise ValueError("occupancy has no filled cube, expected at least one")
@@ -62,6 +65,8 @@ def _voxelise(occupancy, xs, ys, zs, tets_per_cube) -> TetMesh:
     tets = tets.reshape(-1, 4)
     i, j, k = np.unravel_index(used, (len(xs), len(ys), len(zs)))
     vertices = np.stack([xs[i], ys[j], zs[k]], axis=1)
+    if ground:
+        vertices[:, 2] -= vertices[:, 2].min()
     return TetMesh.build(vertices, tets)
 
 
@@ -144,26 +149,67 @@ def _critical_table() -> np.ndarray:
 _CRITICAL = _critical_table()
 
 
-def _make_manifold(occupancy: np.ndarray, max_rounds: int = 64) -> np.ndarray:
-    """Fill empty cubes around critical vertices until none is left.
+def _fill_edge_contacts(occ: np.ndarray) -> bool:
+    """Fill the two empty cubes around every edge shared by exactly two diagonal cubes.
 
-    Filling is the choice that keeps the body in one piece; the rule is applied to all
-    critical vertices at once, so a mirror-symmetric occupancy stays symmetric.
+    Returns whether anything was filled. Works in place on `occ`.
     """
-    occ = np.pad(np.asarray(occupancy, dtype=bool), 1)
+    changed = False
+    for axis in range(3):
+        o = np.moveaxis(occ, axis, 0)  # a view: edges along `axis`, 2x2 in the last two axes
+        a, b, c, d = o[:, :-1, :-1], o[:, 1:, :-1], o[:, :-1, 1:], o[:, 1:, 1:]
+        diagonal = (a & d & ~b & ~c) | (b & c & ~a & ~d)
+        if diagonal.any():
+            changed = True
+            for view in (o[:, :-1, :-1], o[:, 1:, :-1], o[:, :-1, 1:], o[:, 1:, 1:]):
+                view |= diagonal
+    return changed
+
+
+def _make_manifold(occupancy: np.ndarray, max_rounds: int = 64) -> tuple[np.ndarray, int]:
+    """Fill empty cubes at edge and corner contacts until none is left.
+
+    Two cubes that share only an edge get the other two cubes around that edge; a grid
+    vertex that is still critical gets all eight cubes around it. Filling is the choice
+    that keeps the body in one piece; each rule is applied to all contacts at once, so a
+    mirror-symmetric occupancy stays symmetric. Filling may reach beyond the grid, so the
+    result is padded with empty cubes.
+
+    Returns:
+        `(occupancy, margin)`: the filled occupancy, `margin` cubes larger on every side.
+    """
+    occ, margin = np.asarray(occupancy, dtype=bool), 0
     for _ in range(max_rounds):
+        # Keep an empty outer layer so that every vertex next to a filled cube is checked.
+        border = np.ones(occ.shape, dtype=bool)
+        border[1:-1, 1:-1, 1:-1] = False
+        if margin == 0 or (occ & border).any():
+            occ, margin = np.pad(occ, 1), margin + 1
+            continue
+        if _fill_edge_contacts(occ):
+            continue
         code = np.zeros(tuple(n - 1 for n in occ.shape), dtype=np.int64)
         for c, (dx, dy, dz) in enumerate(_CORNERS):
             code |= occ[dx:dx + code.shape[0], dy:dy + code.shape[1],
                         dz:dz + code.shape[2]].astype(np.int64) << c
         critical = _CRITICAL[code]
         if not critical.any():
-            return occ[1:-1, 1:-1, 1:-1]
-        fill = np.zeros_like(occ)
+            return occ, margin
         for dx, dy, dz in _CORNERS:
-            fill[dx:dx + code.shape[0], dy:dy + code.shape[1], dz:dz + code.shape[2]] |= critical
-        occ |= fill
+            occ[dx:dx + code.shape[0], dy:dy + code.shape[1], dz:dz + code.shape[2]] |= critical
     raise ValueError(f"could not remove edge and corner contacts in {max_rounds} rounds")
+
+
+def _extend_planes(planes: np.ndarray, margin: int, pitch: float) -> np.ndarray:
+    """Grid planes with `margin` more on either side (exact mirror images stay so)."""
+    steps = pitch * np.arange(margin, 0, -1)
+    return np.concatenate([planes[0] - steps, planes, planes[-1] + steps[::-1]])
+
+
+def _clean(occupancy, planes, pitch):
+    """Manifold, one-piece occupancy and its grid planes: joins contacts, keeps the largest."""
+    occ, margin = _make_manifold(occupancy)
+    return _largest_component(occ), [_extend_planes(p, margin, pitch) for p in planes]
 
 
 def _largest_component(occupancy: np.ndarray) -> np.ndarray:
@@ -183,8 +229,8 @@ CATERPILLAR_WIDTH = 0.05
 CATERPILLAR_HEIGHT = 0.04
 CATERPILLAR_LEG_HEIGHT = 0.015
 CATERPILLAR_SEGMENTS = 8
-_CAT_CONSTRICTION = 0.18   # fractional loss of radius at a segment boundary
-_CAT_CONSTRICTION_WIDTH = 0.006  # metres, Gaussian width of a constriction
+_CAT_CONSTRICTION = 0.25   # fractional loss of radius at a segment boundary
+_CAT_CONSTRICTION_WIDTH = 0.007  # metres, Gaussian width of a constriction
 # Prolegs: four abdominal pairs under segments 2..5 (counting from the rear, 0-based) and
 # the anal pair under segment 0; the front segments (thorax, head) carry none.
 _CAT_LEG_SEGMENTS = (0, 2, 3, 4, 5)
@@ -251,15 +297,14 @@ def _implicit_body(inside, extents, pitch, tets_per_cube=5) -> TetMesh:
     cx, cy, cz = (0.5 * (p[1:] + p[:-1]) for p in (xs, ys, zs))
     # The centres at +-y are computed as exact negatives of each other, as the planes are.
     occ = inside(cx[:, None, None], cy[None, :, None], cz[None, None, :])
-    occ = _largest_component(_make_manifold(occ))
-    mesh = _voxelise(occ, xs, ys, zs, tets_per_cube)
-    return mesh
+    occ, planes = _clean(occ, (xs, ys, zs), pitch)
+    return _voxelise(occ, *planes, tets_per_cube, ground=True)
 
 
 # Pitches in metres, chosen for about 150 / 400 / 1000 / 3000 / 8000 tets.
-CATERPILLAR_PITCH = {"low": 0.0235, "medlow": 0.0161, "med": 0.0133, "high": 0.009,
-                     "max": 0.00645}
-LOZENGE_PITCH = {"low": 0.0235, "medlow": 0.017, "med": 0.0125, "high": 0.0087, "max": 0.0061}
+CATERPILLAR_PITCH = {"low": 0.0235, "medlow": 0.0162, "med": 0.013, "high": 0.0089,
+                     "max": 0.0064}
+LOZENGE_PITCH = {"low": 0.0235, "medlow": 0.0165, "med": 0.0125, "high": 0.00855, "max": 0.0061}
 
 
 def _check_resolution(resolution):
@@ -279,7 +324,14 @@ def caterpillar(resolution: str = "med") -> TetMesh:
 
     | resolution | pitch (m) | tets | vertices |
     |---|---|---|---|
-    | low    | 0.0220 |  ? | ? |
+    | low    | 0.02350 |   170 |   105 |
+    | medlow | 0.01620 |   410 |   201 |
+    | med    | 0.01300 |  1030 |   470 |
+    | high   | 0.00890 |  2980 |  1123 |
+    | max    | 0.00640 |  7930 |  2532 |
+
+    At "low" the body is one cube tall and two wide and neighbouring legs may merge; the
+    segments show from "high" on.
 
     Args:
         resolution: one of `RESOLUTIONS`.
@@ -298,6 +350,14 @@ def lozenge(resolution: str = "med") -> TetMesh:
 
     Plan view `(|x|/a)^1.5 + (|y|/b)^1.5 = 1`, elliptic in height; mirror-symmetric about
     x = 0 and y = 0, lowest point at z = 0.
+
+    | resolution | pitch (m) | tets | vertices |
+    |---|---|---|---|
+    | low    | 0.02350 |   160 |    89 |
+    | medlow | 0.01650 |   400 |   181 |
+    | med    | 0.01250 |   980 |   376 |
+    | high   | 0.00855 |  2960 |   946 |
+    | max    | 0.00610 |  8020 |  2276 |
 
     Args:
         resolution: one of `RESOLUTIONS`.

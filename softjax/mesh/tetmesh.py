@@ -87,9 +87,8 @@ class TetMesh:
         if not np.all(np.isfinite(vertices)):
             raise ValueError("vertices contain non-finite values")
         if tets.size and (tets.min() < 0 or tets.max() >= len(vertices)):
-            raise ValueError(
-                f"tets index vertices in [{tets.min()}, {tets.max()}], expected [0, {len(vertices) - 1}]"
-            )
+            raise ValueError(f"tets index vertices in [{tets.min()}, {tets.max()}], "
+                             f"expected [0, {len(vertices) - 1}]")
         tets = orient_tets(vertices, tets.astype(np.int64))
         if ties is None:
             ties = np.zeros((0, 3), dtype=np.int64)
@@ -102,14 +101,14 @@ class TetMesh:
         return cls(
             vertices=jnp.asarray(vertices, dtype=jnp.float32),
             tets=jnp.asarray(tets, dtype=jnp.int32),
-            vertex_mask=jnp.ones(num_v, dtype=bool),
-            tet_mask=jnp.ones(len(tets), dtype=bool),
+            vertex_mask=jnp.asarray(np.ones(num_v, dtype=bool)),
+            tet_mask=jnp.asarray(np.ones(len(tets), dtype=bool)),
             edges=jnp.asarray(edges, dtype=jnp.int32),
-            edge_mask=jnp.ones(len(edges), dtype=bool),
+            edge_mask=jnp.asarray(np.ones(len(edges), dtype=bool)),
             faces=jnp.asarray(faces, dtype=jnp.int32),
-            face_mask=jnp.ones(len(faces), dtype=bool),
+            face_mask=jnp.asarray(np.ones(len(faces), dtype=bool)),
             ties=jnp.asarray(ties, dtype=jnp.int32),
-            tie_mask=jnp.ones(len(ties), dtype=bool),
+            tie_mask=jnp.asarray(np.ones(len(ties), dtype=bool)),
             edge_colours=jnp.asarray(edge_colours),
             tet_colours=jnp.asarray(tet_colours),
         )
@@ -143,14 +142,14 @@ class TetMesh:
         return TetMesh(
             vertices=jnp.asarray(np.asarray(self.vertices)[vmask]),
             tets=jnp.asarray(pick(self.tets, self.tet_mask), dtype=jnp.int32),
-            vertex_mask=jnp.ones(int(vmask.sum()), dtype=bool),
-            tet_mask=jnp.ones(int(np.sum(self.tet_mask)), dtype=bool),
+            vertex_mask=jnp.asarray(np.ones(int(vmask.sum()), dtype=bool)),
+            tet_mask=jnp.asarray(np.ones(int(np.sum(self.tet_mask)), dtype=bool)),
             edges=jnp.asarray(pick(self.edges, self.edge_mask), dtype=jnp.int32).reshape(-1, 2),
-            edge_mask=jnp.ones(int(np.sum(self.edge_mask)), dtype=bool),
+            edge_mask=jnp.asarray(np.ones(int(np.sum(self.edge_mask)), dtype=bool)),
             faces=jnp.asarray(pick(self.faces, self.face_mask), dtype=jnp.int32).reshape(-1, 3),
-            face_mask=jnp.ones(int(np.sum(self.face_mask)), dtype=bool),
+            face_mask=jnp.asarray(np.ones(int(np.sum(self.face_mask)), dtype=bool)),
             ties=jnp.asarray(pick(self.ties, self.tie_mask), dtype=jnp.int32).reshape(-1, 3),
-            tie_mask=jnp.ones(int(np.sum(self.tie_mask)), dtype=bool),
+            tie_mask=jnp.asarray(np.ones(int(np.sum(self.tie_mask)), dtype=bool)),
             edge_colours=None if self.edge_colours is None else _compact_colours(
                 self.edge_colours, self.edge_mask),
             tet_colours=None if self.tet_colours is None else _compact_colours(

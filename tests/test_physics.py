@@ -1,0 +1,238 @@
+"""The XPBD solver against what physics says, and its fast paths against plain references."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from softjax import physics
+from softjax.mesh import translate
+from softjax.mesh.shapes import box
+
+G = 9.81
+sim = jax.jit(physics.simulate, static_argnames=("num_steps", "record_every"))
+
+
+def block(nx=4, ny=4, nz=4, cell=0.1, lift=0.0):
+    return translate(box(nx, ny, nz, cell=cell), [0.0, 0.0, lift])
+
+
+def speeds(rollout):
+    return np.linalg.norm(np.asarray(rollout.velocities), axis=-1)
+
+
+def test_free_fall_matches_half_g_t_squared():
+    mesh = block(2, 2, 2, lift=10.0)
+    steps = 60  # one second, far above the ground
+    r = sim(mesh, physics.Material(), steps)
+    drop = float(r.centroid[0, 2] - r.centroid[-1, 2])
+    t = steps * physics.SimConfig().dt
+    assert drop == pytest.approx(0.5 * G * t**2, rel=0.01)
+    # a free body keeps its shape: every vertex fell by the same amount
+    fell = np.asarray(mesh.vertices[:, 2] - r.positions[:, 2])
+    np.testing.assert_allclose(fell, drop, rtol=1e-3)
+
+
+def test_block_dropped_comes_to_rest():
+    mesh = block(4, 4, 4, lift=0.1)
+    r = sim(mesh, physics.Material(1.0, 1.0, 0.5, 0.5), 180)  # 3 s, default solver
+    x = np.asarray(r.positions)
+    assert not bool(r.failed)
+    assert speeds(r).max() < 0.01  # every vertex slower than 1 cm/s
+    assert x[:, 2].min() > -1e-3  # none below the ground by more than 1 mm
+    sag = 1.0 - (x[:, 2].max() - x[:, 2].min()) / 0.4
+    assert 0.0 < sag <= 0.03
+    vol = float(physics.volume(mesh, r.positions) / physics.volume(mesh))
+    assert vol == pytest.approx(1.0, abs=0.02)
+
+
+def test_jacobi_fallback_comes_to_rest():
+    # Averaged Jacobi converges more slowly than the coloured solver, so it is softer at equal
+    # substeps; it must still settle on the ground without losing the body.
+    mesh = block(4, 4, 4, lift=0.1)
+    config = physics.SimConfig(solver="jacobi", substeps=16)
+    r = sim(mesh, physics.Material(1.0, 1.0, 0.5, 1.0), 180, config=config)
+    x = np.asarray(r.positions)
+    assert speeds(r).max() < 0.01
+    assert x[:, 2].min() > -1e-3
+    vol = float(physics.volume(mesh, r.positions) / physics.volume(mesh))
+    assert vol == pytest.approx(1.0, abs=0.05)
+
+
+def test_converged_sag_matches_continuum_elasticity():
+    # With many substeps the solver converges, and the self-weight sag of an elastic column is
+    # rho g H / (2 E) (uniaxial, lateral expansion free): our mapping of stiffness to a
+    # modulus is physical, not just monotone.
+    mesh = block(4, 4, 4)
+    config = physics.SimConfig(substeps=32)
+    for s in (1.0, 0.8):
+        r = sim(mesh, physics.Material(s, s, 1.0, 1.0), 240, config=config)
+        z = np.asarray(r.positions)[:, 2]
+        sag = 1.0 - (z.max() - z.min()) / 0.4
+        expected = 1000.0 * G * 0.4 / (2 * float(physics.young_modulus(s, config)))
+        assert sag == pytest.approx(expected, rel=0.3)
+
+
+def test_softer_material_sags_more():
+    mesh = block(2, 2, 4, lift=0.0)
+    sags = []
+    for s in (1.0, 0.8, 0.5):
+        r = sim(mesh, physics.Material(s, s, 0.8, 0.5), 120)
+        z = np.asarray(r.positions)[:, 2]
+        sags.append(1.0 - (z.max() - z.min()) / 0.4)
+    assert sags[0] < sags[1] < sags[2]
+    # PhysX-like: 80 % stiffness is markedly softer than 100 % (see the mapping's docstring)
+    assert sags[1] > 2.5 * sags[0]
+
+
+@pytest.mark.parametrize("mu", [0.5, 1.0])
+def test_sliding_block_stops_at_coulomb_distance(mu):
+    mesh = block(2, 2, 1, lift=0.0)
+    v0 = 2.0
+    r = sim(mesh, physics.Material(1.0, 1.0, mu, 0.5), 90, initial_velocity=[v0, 0.0, 0.0])
+    travelled = float(r.centroid[-1, 0] - r.centroid[0, 0])
+    assert speeds(r).max() < 0.01  # it has stopped
+    assert travelled == pytest.approx(v0**2 / (2 * mu * G), rel=0.15)
+
+
+def test_momentum_is_conserved_without_gravity_and_ground():
+    mesh = block(3, 2, 2)
+    config = physics.SimConfig(gravity=0.0, ground=False)
+    key = jax.random.PRNGKey(0)
+    v0 = jax.random.normal(key, mesh.vertices.shape) * 0.5  # internal motion too
+    muscles = physics.Muscles.create([[0, len(mesh.vertices) - 1]], period=20, phase=0, duty=0.5)
+    model, _ = physics.init(mesh, physics.Material(), config=config)
+    mass = np.asarray(model.mass)
+    r = sim(mesh, physics.Material(), 60, muscles=muscles, config=config, initial_velocity=v0)
+    p0 = (mass[:, None] * np.asarray(v0)).sum(0)
+    p1 = (mass[:, None] * np.asarray(r.velocities)).sum(0)
+    scale = (mass * np.linalg.norm(np.asarray(v0), axis=1)).sum()
+    assert np.abs(p1 - p0).max() <= 1e-4 * scale
+    # and the body did deform and damp, so the test is not trivially static
+    assert speeds(r).mean() < np.linalg.norm(np.asarray(v0), axis=1).mean()
+
+
+def test_firing_muscle_pulls_its_vertices_together():
+    mesh = block(4, 1, 1, cell=0.05)
+    x = np.asarray(mesh.vertices)
+    a = int(np.argmin(np.linalg.norm(x - [0.0, 0.0, 0.05], axis=1)))
+    b = int(np.argmin(np.linalg.norm(x - [0.2, 0.0, 0.05], axis=1)))
+
+    def gap(duty):
+        m = physics.Muscles.create([[a, b]], period=1000, phase=0, duty=duty)
+        r = sim(mesh, physics.Material(), 30, muscles=m, config=physics.SimConfig(muscle_force=10.0))
+        return float(np.linalg.norm(r.positions[a] - r.positions[b]))
+
+    assert gap(1.0) < 0.98 * gap(0.0)
+
+
+def test_square_wave_semantics():
+    t = jnp.arange(100.0)
+    on = np.asarray(physics.square_wave(t, 20.0, 5.0, 0.25))
+    assert not on[:5].any()  # delay before the first rising edge
+    np.testing.assert_array_equal(np.flatnonzero(np.diff(on) > 0) + 1, [5, 25, 45, 65, 85])
+    assert on[5:25].sum() == 5  # on for a quarter of each period
+    smooth = np.asarray(physics.smooth_square_wave(t, 20.0, 5.0, 0.25, 0.5))
+    u = np.asarray(t) % 20
+    far = (np.abs(u - 5) > 2) & (np.abs(u - 10) > 2) & (np.asarray(t) > 8)  # off the edges
+    np.testing.assert_allclose(smooth[far], on[far], atol=0.05)
+    assert 0.3 < smooth[25] < 0.7 and 0.3 < smooth[30] < 0.7  # half-way at each edge
+
+
+def _materials():
+    return physics.Material(
+        volume_stiffness=jnp.array([1.0, 0.5, 0.8, 0.3]),
+        stretching_stiffness=jnp.array([1.0, 0.6, 0.9, 0.4]),
+        friction=jnp.array([0.5, 1.0, 0.7, 0.6]),
+        damping=jnp.array([0.0, 0.2, 0.5, 1.0]),
+    )
+
+
+def test_vmap_equals_separate_calls_and_population_path():
+    mesh = block(2, 2, 2, lift=0.05)
+    mats = _materials()
+    batched = jax.jit(jax.vmap(lambda m: physics.simulate(mesh, m, 40)))(mats)
+    population = jax.jit(lambda m: physics.simulate_population(mesh, m, 40))(mats)
+    for i in range(4):
+        one = sim(mesh, jax.tree.map(lambda a, i=i: a[i], mats), 40)
+        np.testing.assert_allclose(batched.positions[i], one.positions, atol=1e-6)
+        np.testing.assert_allclose(population.positions[i], one.positions, atol=1e-6)
+        np.testing.assert_allclose(population.centroid[i], one.centroid, atol=1e-6)
+    # the materials differ, so the runs do too (the comparison above is not vacuous)
+    assert float(jnp.abs(population.positions[0] - population.positions[3]).max()) > 1e-3
+
+
+def test_same_inputs_give_bitwise_equal_results():
+    mesh = block(2, 2, 2, lift=0.05)
+    a = sim(mesh, physics.Material(), 30)
+    b = sim(mesh, physics.Material(), 30)
+    assert np.array_equal(np.asarray(a.positions), np.asarray(b.positions))
+    assert np.array_equal(np.asarray(a.centroid), np.asarray(b.centroid))
+
+
+def test_absurd_member_is_flagged_and_others_unchanged():
+    mesh = block(2, 2, 2, lift=0.05)
+    values = _materials().as_array()
+    # Material refuses out-of-range values on the host, but traced values are not checked:
+    # an anti-damped member (damping -1e4) explodes.
+    run = jax.jit(lambda v: physics.simulate_population(mesh, physics.Material.from_array(v), 40))
+    good, mixed = run(values), run(values.at[2, 3].set(-1e4))
+    np.testing.assert_array_equal(np.asarray(mixed.failed), [False, False, True, False])
+    assert np.all(np.isfinite(np.asarray(mixed.positions)))  # frozen, not NaN
+    keep = np.array([0, 1, 3])
+    assert np.array_equal(np.asarray(mixed.positions)[keep], np.asarray(good.positions)[keep])
+
+
+def test_gradient_wrt_smooth_phase_matches_finite_differences():
+    with jax.enable_x64(True):
+        _check_phase_gradient()
+
+
+def _check_phase_gradient():
+    mesh = block(3, 2, 1, cell=0.05)
+    mesh = dataclasses.replace(mesh, vertices=mesh.vertices.astype(jnp.float64))
+    x = np.asarray(mesh.vertices)
+    a = int(np.argmin(np.linalg.norm(x - [0.0, 0.0, 0.05], axis=1)))
+    b = int(np.argmin(np.linalg.norm(x - [0.15, 0.1, 0.05], axis=1)))
+    config = physics.SimConfig(smooth_wave=True, muscle_force=3.0)
+
+    def displacement(phase):
+        m = physics.Muscles(jnp.array([[a, b]]), jnp.array([40.0], jnp.float64), phase[None],
+                            jnp.array([0.5], jnp.float64), jnp.array([True]))
+        r = physics.simulate(mesh, physics.Material(1.0, 1.0, 0.8, 0.1), 200, muscles=m,
+                             config=config)
+        return r.centroid[-1, 0] - r.centroid[0, 0]
+
+    f = jax.jit(displacement)
+    grad = jax.jit(jax.grad(displacement))
+    for phase in (5.0, 13.0):
+        p = jnp.float64(phase)
+        fd = (f(p + 0.002) - f(p - 0.002)) / 0.004  # the contact makes it wiggly: small steps
+        assert abs(float(fd)) > 0  # the phase matters
+        assert float(grad(p)) == pytest.approx(float(fd), rel=0.05)
+
+
+def test_bad_input_raises_naming_the_argument():
+    mesh = block(1, 1, 1)
+    with pytest.raises(ValueError, match="friction"):
+        physics.Material(1.0, 1.0, 2.0, 0.0)
+    with pytest.raises(ValueError, match="volume_stiffness"):
+        physics.Material(0.0, 1.0, 0.5, 0.0)
+    with pytest.raises(ValueError, match="pairs"):
+        physics.simulate(mesh, physics.Material(), 5, muscles=physics.Muscles.create([[0, 99]], 10, 0, 0.5))
+    with pytest.raises(ValueError, match="duty"):
+        physics.Muscles.create([[0, 1]], 10, 0, 1.5)
+    with pytest.raises(ValueError, match="num_steps"):
+        physics.simulate(mesh, physics.Material(), -1)
+    with pytest.raises(ValueError, match="substeps"):
+        physics.SimConfig(substeps=0)
+    with pytest.raises(ValueError, match="solver"):
+        physics.SimConfig(solver="newton")
+    with pytest.raises(ValueError, match="initial_velocity"):
+        physics.simulate(mesh, physics.Material(), 5, initial_velocity=np.zeros((2, 2)))
+    uncoloured = dataclasses.replace(mesh, edge_colours=None, tet_colours=None)
+    with pytest.raises(ValueError, match="gauss_seidel"):
+        physics.simulate(uncoloured, physics.Material(), 5,
+                         config=physics.SimConfig(solver="gauss_seidel"))
