@@ -186,7 +186,8 @@ class SimConfig:
         substeps: small steps per frame (static).
         gravity: m/s², along -z.
         density: kg/m³.
-        muscle_force: force of one firing muscle, N.
+        muscle_force: force of one firing muscle, N (default: a third of the weight of the
+            0.44 kg caterpillar: it crawls steadily; near its weight it hops chaotically).
         young_max: Young's modulus at stiffness 1, Pa.
         young_soft: modulus scale of the soft end of the stiffness mapping, Pa.
         poisson: Poisson's ratio for the bulk modulus of the volume constraints.
@@ -209,7 +210,7 @@ class SimConfig:
     substeps: int = 4
     gravity: float = 9.81
     density: float = 1000.0
-    muscle_force: float = 2.0
+    muscle_force: float = 1.5
     young_max: float = 2.8e5
     young_soft: float = 2.0e4
     poisson: float = 0.4

@@ -236,3 +236,23 @@ def test_bad_input_raises_naming_the_argument():
     with pytest.raises(ValueError, match="gauss_seidel"):
         physics.simulate(uncoloured, physics.Material(), 5,
                          config=physics.SimConfig(solver="gauss_seidel"))
+
+
+def test_caterpillar_travelling_wave_moves_forward():
+    from softjax.mesh import caterpillar, gait_material_muscles
+
+    body = caterpillar("low")
+    pairs = gait_material_muscles(body)  # left 0..3 front to back, then right 0..3
+    period = 40.0
+    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
+    # a wave running from tail to head, the two sides in step
+    gait = physics.Muscles.create(pairs, period=period, phase=(-segment % 4) * period / 4,
+                                  duty=0.5)
+    r = sim(body, physics.Material(1.0, 1.0, 0.8, 0.1), 600, muscles=gait)
+    still = sim(body, physics.Material(1.0, 1.0, 0.8, 0.1), 600)
+    moved = np.asarray(r.centroid[-1] - r.centroid[0])
+    rested = np.asarray(still.centroid[-1] - still.centroid[0])
+    assert not bool(r.failed)
+    assert moved[0] > 0.015  # forward (+x, the head) by more than 1.5 cm in 10 s
+    assert moved[0] > 2 * abs(moved[1])  # mostly forward, not sideways
+    assert abs(rested[0]) < 0.002  # without muscles it does not creep
