@@ -201,6 +201,8 @@ class SimConfig:
             edges and volume constraints is stiffer than a continuum of modulus `E`, and 0.2
             brings the measured self-weight sag of a block to the continuum's `rho g H / 2E`
             within about 30 % (see tests/test_physics.py).
+        symmetric: each Gauss-Seidel substep sweeps the colours forward then backward (twice
+            the work; less order bias) (static).
         solver: "gauss_seidel" (graph-coloured, needs `mesh.edge_colours`/`tet_colours`),
             "jacobi" (averaged, any mesh), or "auto": Gauss-Seidel where the mesh carries a
             colouring, else Jacobi (static).
@@ -222,6 +224,7 @@ class SimConfig:
     wave_temperature: float = 2.0
     solver: str = "auto"
     edge_stiffness_scale: float = 0.2
+    symmetric: bool = False
 
     def __post_init__(self):
         if not isinstance(self.substeps, int | np.integer) or self.substeps < 1:
@@ -237,7 +240,7 @@ class SimConfig:
             raise ValueError(f"SimConfig.poisson must be in [0, 0.5), got {self.poisson!r}")
 
 
-_STATIC_CONFIG = ("substeps", "ground", "smooth_wave", "solver")
+_STATIC_CONFIG = ("substeps", "ground", "smooth_wave", "solver", "symmetric")
 jax.tree_util.register_dataclass(
     SimConfig,
     data_fields=[f.name for f in dataclasses.fields(SimConfig) if f.name not in _STATIC_CONFIG],
@@ -500,6 +503,18 @@ def _volume_corrections(model: Model, x, idx, inv_stiffness, valid):
     return t, (wt[:, :, None] * dl[:, None])[:, :, None] * grads
 
 
+def _ordered(table, reverse: bool):
+    """The colour table, its colours in reverse order for the backward half of a symmetric
+    sweep.
+
+    Gauss-Seidel results depend on the colour order. A fixed order biases every step the
+    same way, which shows as a slow sideways drift of a mirror-symmetric body under a
+    symmetric gait (at low resolution it is of the order of the forward distance). Changing
+    the order between substeps makes a resting body jitter (measured), so the order stays
+    fixed; `SimConfig.symmetric` adds a backward sweep to each substep instead."""
+    return table[::-1] if reverse else table
+
+
 def _colour_pass(table, x, body):
     """Gauss-Seidel over the colours of `table`: one colour's constraints share no vertex,
     so they are projected together with no averaging; colours go one after another."""
@@ -510,7 +525,7 @@ def _colour_pass(table, x, body):
     return jax.lax.scan(colour, x, table)[0]
 
 
-def _gs_edges(model: Model, x, edge_alpha):
+def _gs_edges(model: Model, x, edge_alpha, reverse=False):
     w = model.inv_mass
 
     def body(x, idx, valid):
@@ -518,16 +533,16 @@ def _gs_edges(model: Model, x, edge_alpha):
                                        valid & model.mesh.edge_mask[idx])
         return x.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
 
-    return _colour_pass(model.mesh.edge_colours, x, body)
+    return _colour_pass(_ordered(model.mesh.edge_colours, reverse), x, body)
 
 
-def _gs_volumes(model: Model, x, volume_alpha):
+def _gs_volumes(model: Model, x, volume_alpha, reverse=False):
     def body(x, idx, valid):
         t, corr = _volume_corrections(model, x, idx, volume_alpha(idx),
                                       valid & model.mesh.tet_mask[idx])
         return x.at[t].add(corr)
 
-    return _colour_pass(model.mesh.tet_colours, x, body)
+    return _colour_pass(_ordered(model.mesh.tet_colours, reverse), x, body)
 
 
 def _jacobi_edges(model: Model, x, edge_alpha):
@@ -621,16 +636,14 @@ def _muscle_forces(model: Model, x, t):
     return jnp.zeros_like(x).at[a, :, body].add(f).at[b, :, body].add(-f)
 
 
-def _solver(model: Model):
-    """The edge and volume projections chosen by `config.solver` (a static choice)."""
+def _use_colours(model: Model) -> bool:
+    """Whether `config.solver` (a static choice) selects the coloured Gauss-Seidel solver."""
     coloured = model.mesh.edge_colours is not None and model.mesh.tet_colours is not None
     solver = model.config.solver
     if solver == "gauss_seidel" and not coloured:
-        raise ValueError("SimConfig.solver='gauss_seidel' needs a mesh with edge_colours and "
-                         "tet_colours (TetMesh.build derives them); use 'jacobi' or 'auto'")
-    if solver == "gauss_seidel" or (solver == "auto" and coloured):
-        return _gs_edges, _gs_volumes
-    return _jacobi_edges, _jacobi_volumes
+        raise ValueError("SimConfig.solver='gauss_seidel' needs a mesh with edge_colours "
+                         "and tet_colours (TetMesh.build derives them); use 'jacobi' or 'auto'")
+    return solver == "gauss_seidel" or (solver == "auto" and coloured)
 
 
 def step(model: Model, state: SimState) -> SimState:
@@ -650,7 +663,7 @@ def step(model: Model, state: SimState) -> SimState:
     edge_alpha = lambda idx: edge_geom[idx][:, None] * inv_young[None]
     volume_alpha = lambda idx: vol_geom[idx][:, None] * inv_bulk[None]
     damping = mat.damping * cfg.damping_rate
-    project_edges, project_volumes = _solver(model)
+    coloured = _use_colours(model)
 
     # External accelerations are constant over a frame (muscles switch per step, as in PhysX).
     moving = (model.inv_mass > 0)[:, None, None]
@@ -664,12 +677,20 @@ def step(model: Model, state: SimState) -> SimState:
         v = v + h * accel
         x_prev = x
         x = x + h * v
-        x = project_edges(model, x, edge_alpha)
-        x = project_volumes(model, x, volume_alpha)
+        if coloured:
+            x = _gs_edges(model, x, edge_alpha, False)
+            x = _gs_volumes(model, x, volume_alpha, False)
+            if cfg.symmetric:
+                x = _gs_volumes(model, x, volume_alpha, True)
+                x = _gs_edges(model, x, edge_alpha, True)
+        else:
+            x = _jacobi_edges(model, x, edge_alpha)
+            x = _jacobi_volumes(model, x, volume_alpha)
         x = _project_ties(model, x)
         if cfg.ground:
             x = _ground_contact(model, x, x_prev, mat.friction)
         v = (x - x_prev) / h
+        # per substep: at h the damping stays well inside its explicit stability limit
         v = _damp(model, x, v, damping, h)
         return x, v
 

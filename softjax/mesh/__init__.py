@@ -1,5 +1,6 @@
 """Tetrahedral meshes: the `TetMesh` pytree, shape generators, import and export."""
 
+from softjax.mesh.colouring import colour_rows, uncoloured_rows, with_colouring  # noqa: F401, E402
 from softjax.mesh.io import (  # noqa: F401, E402
     from_surface,
     save_pvd,

@@ -177,15 +177,19 @@ def _pack_colour_rows(table) -> np.ndarray:
     return out
 
 
-def colour_constraints(rows, num_vertices: int) -> np.ndarray:
-    """Greedy graph colouring of constraints so that no two of one colour share a vertex.
+def colour_constraints(rows, num_vertices: int, balance: float = 1.05) -> np.ndarray:
+    """Balanced greedy graph colouring of constraints: no two of one colour share a vertex.
 
     Constraints of one colour can then be projected at once without conflicting writes
-    (Gauss-Seidel between colours, parallel within one).
+    (Gauss-Seidel between colours, parallel within one). A greedy pass (lowest free colour)
+    fixes the number of colours `C`; a rebalancing pass then moves rows out of colours
+    holding more than `balance * N / C` into the emptiest colour free at all their vertices,
+    so the padded table `[colours, width]` wastes little work on padding.
 
     Args:
         rows: `i[num_constraints, k]` vertex indices of each constraint.
         num_vertices: number of vertices.
+        balance: slack of the per-colour target over a perfectly even split (>= 1).
 
     Returns:
         `i32[num_colours, width]`: row `c` lists the constraints of colour `c`, padded with -1.
@@ -193,21 +197,38 @@ def colour_constraints(rows, num_vertices: int) -> np.ndarray:
     rows = np.asarray(rows)
     if len(rows) == 0:
         return np.full((1, 1), -1, dtype=np.int32)
-    # used[v] is a bitmask of the colours already taken at vertex v (Python ints: unbounded).
-    used = [0] * num_vertices
+    listed = rows.tolist()
+    used = [0] * num_vertices  # bitmask of the colours taken at each vertex (unbounded ints)
     colour = np.empty(len(rows), dtype=np.int64)
-    for i, r in enumerate(rows.tolist()):
+    for i, r in enumerate(listed):
         taken = 0
         for v in r:
             taken |= used[v]
-        c = (~taken & (taken + 1)).bit_length() - 1  # lowest free colour
+        c = (~taken & (taken + 1)).bit_length() - 1
         colour[i] = c
-        bit = 1 << c
         for v in r:
-            used[v] |= bit
+            used[v] |= 1 << c
+    num_colours = int(colour.max()) + 1
+    counts = np.bincount(colour, minlength=num_colours)
+    target = int(np.ceil(balance * len(rows) / num_colours))
+    for i in reversed(range(len(rows))):
+        c = int(colour[i])
+        if counts[c] <= target:
+            continue
+        taken = 0
+        for v in listed[i]:
+            taken |= used[v]
+        free = [k for k in range(num_colours) if not (taken >> k) & 1 and counts[k] < target]
+        if not free:
+            continue
+        k = min(free, key=lambda k: counts[k])
+        for v in listed[i]:
+            used[v] = (used[v] & ~(1 << c)) | (1 << k)
+        counts[c] -= 1
+        counts[k] += 1
+        colour[i] = k
     order = np.argsort(colour, kind="stable")
-    counts = np.bincount(colour)
-    out = np.full((len(counts), counts.max()), -1, dtype=np.int32)
+    out = np.full((num_colours, counts.max()), -1, dtype=np.int32)
     start = 0
     for c, n in enumerate(counts):
         out[c, :n] = order[start : start + n]
