@@ -49,7 +49,7 @@ def test_gaussian_mutation_keeps_bounds(boundary):
 def test_gaussian_mutation_rate_and_scale():
     genome = jnp.full((10, 3), 0.5) * (LOWER + UPPER)
     rate, scale = 0.3, 0.01
-    out = jax.vmap(lambda k: ops.gaussian_mutation(k, genome, LOWER, UPPER, rate, scale))(
+    out = jax.jit(jax.vmap(lambda k: ops.gaussian_mutation(k, genome, LOWER, UPPER, rate, scale)))(
         _keys(2000)
     )
     changed = np.asarray(out != genome)
@@ -71,9 +71,9 @@ def test_gaussian_mutation_rejects_unknown_boundary():
 def test_candidate_mutation_draws_only_real_candidates_uniformly():
     candidates = jnp.array([3, 7, 11, 19, -1, -1])  # two padding entries
     genome = jnp.full((10, 2), 3, dtype=jnp.int32)
-    out = np.asarray(jax.vmap(
+    out = np.asarray(jax.jit(jax.vmap(
         lambda k: ops.candidate_mutation(k, genome, 1.0, candidates, 4)
-    )(_keys(DRAWS // 20)))
+    ))(_keys(DRAWS // 20)))
     assert set(np.unique(out)) <= {3, 7, 11, 19}
     counts = [np.sum(out == c) for c in (3, 7, 11, 19)]
     ok, statistic = _chi_square_ok(counts, [0.25] * 4)
@@ -90,9 +90,9 @@ def test_neighbour_table_and_mutation():
         assert counts[v] == len(nbrs)
         assert set(table[v, : counts[v]]) == nbrs
     genome = jnp.array([0, 1, 2, 4, 5, 6], dtype=jnp.int32)
-    out = np.asarray(jax.vmap(
+    out = np.asarray(jax.jit(jax.vmap(
         lambda k: ops.neighbour_mutation(k, genome, 1.0, table, counts)
-    )(_keys(4000)))
+    ))(_keys(4000)))
     for j, v in enumerate(np.asarray(genome)):
         seen = set(np.unique(out[:, j]))
         assert seen == (expected[int(v)] or {int(v)})  # isolated vertices stay put
@@ -106,7 +106,7 @@ def test_two_point_crossover_honours_points_exactly():
     b = -1.0 - jnp.arange(30, dtype=jnp.float32).reshape(10, 3)
     keys = _keys(500)
     child_a, child_b = jax.jit(jax.vmap(lambda k: ops.two_point_crossover(k, a, b)))(keys)
-    points = np.asarray(jax.vmap(lambda k: ops.crossover_points(k, 30, 2))(keys))
+    points = np.asarray(jax.jit(jax.vmap(lambda k: ops.crossover_points(k, 30, 2)))(keys))
     fa, fb = np.asarray(a).ravel(), np.asarray(b).ravel()
     for (p1, p2), ca, cb in zip(points, np.asarray(child_a), np.asarray(child_b), strict=True):
         assert 1 <= p1 < p2 <= 29
@@ -115,7 +115,8 @@ def test_two_point_crossover_honours_points_exactly():
         np.testing.assert_array_equal(cb.ravel(), np.concatenate([fb[:p1], fa[p1:p2], fb[p2:]]))
     # The cuts are a uniform pair of 29 positions, so the first is i with probability
     # proportional to 29 - i; lump the sparse tail (i >= 20) into one cell.
-    first = np.asarray(jax.vmap(lambda k: ops.crossover_points(k, 30, 2))(_keys(DRAWS))[:, 0])
+    draw = jax.jit(jax.vmap(lambda k: ops.crossover_points(k, 30, 2)))
+    first = np.asarray(draw(_keys(DRAWS)))[:, 0]
     law = np.arange(28, 0, -1) / np.arange(28, 0, -1).sum()
     counts = np.bincount(first, minlength=30)[1:29]
     ok, statistic = _chi_square_ok(np.append(counts[:19], counts[19:].sum()),
@@ -127,7 +128,7 @@ def test_single_point_crossover_honours_point_exactly():
     a = jnp.arange(20, dtype=jnp.int32).reshape(10, 2)
     b = 100 + a
     keys = _keys(200, seed=3)
-    child_a, child_b = jax.vmap(lambda k: ops.single_point_crossover(k, a, b))(keys)
+    child_a, child_b = jax.jit(jax.vmap(lambda k: ops.single_point_crossover(k, a, b)))(keys)
     points = np.asarray(jax.vmap(lambda k: ops.crossover_points(k, 20, 1))(keys))[:, 0]
     fa, fb = np.asarray(a).ravel(), np.asarray(b).ravel()
     for p, ca, cb in zip(points, np.asarray(child_a), np.asarray(child_b), strict=True):
@@ -188,9 +189,10 @@ def test_tournament_frequencies_match_rank_law():
 
 def test_tournament_never_selects_failed():
     fitness = jnp.array([np.nan, 0.1, -np.inf, 0.2, np.inf])
-    picks = np.asarray(ops.tournament_selection(jax.random.key(4), fitness, DRAWS, size=3))
+    select = jax.jit(ops.tournament_selection, static_argnames=("num", "size"))
+    picks = np.asarray(select(jax.random.key(4), fitness, DRAWS, size=3))
     assert set(np.unique(picks)) == {1, 3}
-    all_failed = ops.tournament_selection(jax.random.key(5), jnp.full(4, jnp.nan), 1000)
+    all_failed = select(jax.random.key(5), jnp.full(4, jnp.nan), 1000, size=3)
     assert len(np.unique(np.asarray(all_failed))) == 4
 
 
@@ -213,12 +215,12 @@ def test_elites_survive_unchanged():
 def test_operators_vmap_equals_loop():
     a, b = jnp.zeros((10, 3)), jnp.ones((10, 3))
     keys = _keys(8, seed=9)
-    batched = jax.vmap(lambda k: ops.two_point_crossover(k, a, b)[0])(keys)
+    cross = jax.jit(lambda k: ops.two_point_crossover(k, a, b)[0])
+    batched = jax.vmap(cross)(keys)
     for k, row in zip(keys, batched, strict=True):
-        np.testing.assert_array_equal(ops.two_point_crossover(k, a, b)[0], row)
-    mutated = jax.vmap(lambda k: ops.gaussian_mutation(k, a, 0.0, 1.0, 0.5, 0.2))(keys)
-    np.testing.assert_array_equal(ops.gaussian_mutation(keys[3], a, 0.0, 1.0, 0.5, 0.2),
-                                  mutated[3])
+        np.testing.assert_array_equal(cross(k), row)
+    mutate = jax.jit(lambda k: ops.gaussian_mutation(k, a, 0.0, 1.0, 0.5, 0.2))
+    np.testing.assert_array_equal(mutate(keys[3]), jax.vmap(mutate)(keys)[3])
 
 
 def test_mean_pairwise_distance_of_known_points():
@@ -228,3 +230,24 @@ def test_mean_pairwise_distance_of_known_points():
     scaled = square * jnp.array([10.0, 2.0])
     assert np.isclose(ops.mean_pairwise_distance(scaled, jnp.zeros(2), jnp.array([10.0, 2.0])),
                       (4 + 2 * np.sqrt(2)) / 6)
+
+
+def test_breed_keeps_elites_and_never_breeds_from_the_failed():
+    population = jnp.arange(6 * 4, dtype=jnp.float32).reshape(6, 4)
+    fitness = jnp.array([1.0, 5.0, np.nan, 3.0, -np.inf, 2.0])
+    copy = lambda k, x: x  # no mutation: each child is a parent, or a crossover of two
+
+    @jax.jit
+    def step(key, rate):
+        return ops.breed(key, population, fitness, num_elites=2, mutate=copy,
+                         crossover=ops.two_point_crossover, crossover_rate=rate)
+
+    for seed in range(20):
+        out = np.asarray(step(jax.random.key(seed), 0.0))
+        np.testing.assert_array_equal(out[:2], np.asarray(population)[[1, 3]])
+        rows = {tuple(r) for r in np.asarray(population)[[0, 1, 3, 5]]}
+        assert all(tuple(r) in rows for r in out[2:])
+        crossed = np.asarray(step(jax.random.key(seed), 1.0))[2:]
+        # Every locus still comes from a valid parent, at its own position.
+        valid = np.asarray(population)[[0, 1, 3, 5]]
+        assert np.all(np.any(crossed[:, None, :] == valid[None, :, :], axis=1))

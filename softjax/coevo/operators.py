@@ -375,8 +375,73 @@ def mean_pairwise_distance(population, lower=None, upper=None) -> Array:
     return jnp.sum(d) / jnp.maximum(n * (n - 1), 1)
 
 
+
+
+# -------------------------------------------------------------------- one GA step
+_SELECTIONS = ("tournament", "roulette")
+
+
+def select(key, fitness, num: int, selection: str = "tournament", tournament_size: int = 3,
+           failed=None) -> Array:
+    """Parent indices `i32[num]` by `selection` ("tournament" or "roulette")."""
+    if selection == "tournament":
+        return tournament_selection(key, fitness, num, tournament_size, failed)
+    if selection == "roulette":
+        return roulette_selection(key, fitness, num, failed)
+    raise ValueError(f"selection must be one of {_SELECTIONS}, got {selection!r}")
+
+
+def breed(
+    key,
+    population,
+    fitness,
+    *,
+    num_elites: int,
+    mutate,
+    crossover,
+    crossover_rate,
+    selection: str = "tournament",
+    tournament_size: int = 3,
+    failed=None,
+):
+    """One generational GA step: the elites unchanged, then mutated (crossed-over) offspring.
+
+    Each offspring: two parents by `selection`; with probability `crossover_rate` the first
+    child of `crossover(key, a, b)`, else a copy of the first parent; then `mutate(key, g)`.
+
+    Args:
+        key: PRNG key.
+        population: array `[n, ...]` (one genome per row).
+        fitness: `f[n]` of `population`.
+        num_elites: static count of survivors.
+        mutate: `(key, genome) -> genome`.
+        crossover: `(key, a, b) -> (child_a, child_b)`.
+        crossover_rate: probability of crossover (traced).
+        selection, tournament_size: see `select`.
+
+    Returns:
+        The next population, same shape: rows `0..num_elites-1` the elites, best first.
+    """
+    n = jnp.shape(fitness)[0]
+    num_offspring = n - num_elites
+    if num_offspring <= 0:
+        return with_elites(population, fitness, population, num_elites, failed)
+    key_select, key_cross, key_coin, key_mutate = jax.random.split(key, 4)
+    parents = select(key_select, fitness, 2 * num_offspring, selection, tournament_size, failed)
+    first, second = population[parents[:num_offspring]], population[parents[num_offspring:]]
+    crossed = jax.vmap(lambda k, a, b: crossover(k, a, b)[0])(
+        jax.random.split(key_cross, num_offspring), first, second)
+    coin = jax.random.bernoulli(key_coin, crossover_rate, (num_offspring,))
+    coin = coin.reshape((num_offspring,) + (1,) * (first.ndim - 1))
+    children = jnp.where(coin, crossed, first)
+    children = jax.vmap(mutate)(jax.random.split(key_mutate, num_offspring), children)
+    return with_elites(population, fitness, children, num_elites, failed)
+
+
 __all__ = [
     "FAILED",
+    "breed",
+    "select",
     "candidate_mutation",
     "crossover_points",
     "elite_indices",

@@ -1,0 +1,358 @@
+"""Developmental: evolve face-encoding L-system grammars that grow soft bodies.
+
+Rieffel et al. 2014, section 5.3: population 20, 50 % elitism, fitness-proportional
+parents, 40 % of the offspring by (single-point) crossover and the rest by mutation, an
+edit-distance diversity measure, 7 labels, growth for 20, 40 or 100 iterations, 500
+generations. The body moves by stiffness cycling (`physics.StiffnessCycle()`: full
+stiffness, then 80 %, period 200 steps); fitness is `fitness.cycle_distance` over 4000
+steps (filtered per-cycle displacements, so toppling does not pay).
+
+Diversity (DESIGN.md, after the authors' later code), applied to the fitness used for
+selection and elitism, not to the reported fitness: rank the population by fitness (best
+first, ties by index). Of two genomes with equal fitness, the lower-ranked scores 0; of two
+within `diversity_tolerance` (10 %) of each other's fitness (`|f_i - f_j| <= 0.1 *
+min(|f_i|, |f_j|)`, each within 10 % of the other) and nearer in edit distance than
+`diversity_factor` (3) times their rank gap, the lower-ranked scores 0. All pairs are
+judged on the raw fitness at once. Failed rollouts keep -inf.
+
+Options:
+
+* `iteration_schedule="linear"`: the growth iterations rise linearly from
+  `iterations_start` at generation 0 to `iterations` at the last generation (section 5.5's
+  suggestion). The count is traced, so the schedule never recompiles.
+* `trajectory="mean"` or `"max"`: fitness along the developmental trajectory (section 5.5,
+  figure 17): each genome is also grown to `trajectory_stages - 1` intermediate stages,
+  `ceil(j * n / S)` iterations for `j = 1 .. S` (`S = trajectory_stages`, `n` the current
+  iterations, the last stage being `n` itself), every stage is evaluated, and the fitness
+  is the mean or the max over the stages. It costs S rollouts per genome. "final" (the
+  paper's setup) evaluates the fully grown body only.
+
+An overflowed growth (more tets than `max_tets`) is evaluated as what fitted (DESIGN.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from softjax import lsystem, physics
+from softjax.coevo import fitness as fitnesslib
+from softjax.coevo import operators as ops
+from softjax.coevo import schedules, schemes
+
+ITERATION_SCHEDULES = ("fixed", "linear")
+TRAJECTORIES = ("final", "mean", "max")
+
+# Incremented each time the generation function is traced (tests count recompilations).
+TRACES = {"count": 0}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Developmental settings; defaults are the paper's where it gives them.
+
+    Dynamic fields (`DYNAMIC`) are traced arguments of the compiled generation.
+    """
+
+    DYNAMIC: ClassVar[tuple[str, ...]] = ("diversity_tolerance", "diversity_factor")
+
+    population: int = 20
+    generations: int = 500
+    elitism: float = 0.5
+    crossover_fraction: float = 0.4
+    num_labels: int = 7
+    iterations: int = 20
+    iteration_schedule: str = "fixed"
+    iterations_start: int = 5
+    max_tets: int = 4096
+    steps: int = 4000
+    cycle_period: int = 200
+    cycle_low: float = 0.8
+    fitness_filter: str = "median"
+    fitness_window: int = 5
+    trajectory: str = "final"
+    trajectory_stages: int = 5
+    diversity: bool = True
+    diversity_tolerance: float = 0.1
+    diversity_factor: float = 3.0
+    sim: physics.SimConfig = physics.SimConfig()
+
+    def __post_init__(self):
+        schemes.check_positive_int("population", self.population, 2)
+        schemes.check_positive_int("generations", self.generations)
+        schemes.check_positive_int("iterations", self.iterations)
+        schemes.check_positive_int("max_tets", self.max_tets)
+        schemes.check_positive_int("steps", self.steps)
+        schemes.check_positive_int("cycle_period", self.cycle_period)
+        schemes.check_positive_int("trajectory_stages", self.trajectory_stages)
+        schemes.check_positive_int("num_labels", self.num_labels, 4)
+        schemes.check_range("elitism", self.elitism, 0.0, 1.0)
+        schemes.check_range("crossover_fraction", self.crossover_fraction, 0.0, 1.0)
+        schemes.check_range("cycle_low", self.cycle_low, 0.0, 1.0)
+        schemes.check_range("diversity_tolerance", self.diversity_tolerance, 0.0, np.inf)
+        schemes.check_range("diversity_factor", self.diversity_factor, 0.0, np.inf)
+        schemes.check_choice("iteration_schedule", self.iteration_schedule,
+                             ITERATION_SCHEDULES)
+        schemes.check_choice("trajectory", self.trajectory, TRAJECTORIES)
+        schemes.check_choice("fitness_filter", self.fitness_filter, fitnesslib.FILTERS)
+        if self.iteration_schedule == "linear":
+            schemes.check_positive_int("iterations_start", self.iterations_start)
+            if self.iterations_start > self.iterations:
+                raise ValueError(f"iterations_start={self.iterations_start} exceeds "
+                                 f"iterations={self.iterations}")
+        if self.num_elites >= self.population:
+            raise ValueError(f"elitism={self.elitism} leaves no offspring in a population "
+                             f"of {self.population}")
+        window = self.fitness_window
+        if not isinstance(window, int) or window < 1 or window % 2 == 0:
+            raise ValueError(f"fitness_window must be a positive odd int, got {window!r}")
+        cycles = self.steps // self.cycle_period
+        needed = (window + 1) // 2 if self.fitness_filter == "median" else 1
+        if cycles < needed:
+            raise ValueError(
+                f"steps={self.steps} hold {cycles} cycles of {self.cycle_period} steps; the "
+                f"{self.fitness_filter} filter needs at least {needed}")
+
+    @property
+    def num_elites(self) -> int:
+        return int(round(self.elitism * self.population))
+
+    @property
+    def num_crossover(self) -> int:
+        """Offspring made by crossover; the others by mutation."""
+        return int(round(self.crossover_fraction * (self.population - self.num_elites)))
+
+    @property
+    def capacity(self) -> lsystem.Capacity:
+        return lsystem.Capacity(max_tets=self.max_tets, max_iterations=self.iterations)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Everything a run needs to continue exactly (P = population, K = labels).
+
+    Attributes:
+        key: `u32[2]` key data.
+        generation: `i32[]` generations done.
+        evaluations: `i32[]` rollouts done.
+        genomes: `i32[P, K, 5]`, the genomes to evaluate next.
+        fitness: `f32[P]` raw fitness of the last evaluation (-inf before the first).
+        scores: `f32[P]` the same after the diversity rule (what selection used).
+        best_genome: `i32[K, 5]`, best_fitness: `f32[]`, of the last evaluation.
+    """
+
+    key: jax.Array
+    generation: jax.Array
+    evaluations: jax.Array
+    genomes: jax.Array
+    fitness: jax.Array
+    scores: jax.Array
+    best_genome: jax.Array
+    best_fitness: jax.Array
+
+
+def num_generations(config: Config) -> int:
+    return config.generations
+
+
+def iterations_at(generation, config: Config):
+    """Growth iterations at `generation` (traceable)."""
+    if config.iteration_schedule == "fixed":
+        return jnp.int32(config.iterations)
+    return schedules.iterations_at(generation, config.iterations_start, config.iterations,
+                                   config.generations)
+
+
+def init(key, config: Config) -> State:
+    """A fresh run: `population` uniformly random grammars."""
+    key_genomes, key_run = jax.random.split(jax.random.wrap_key_data(schemes.key_data(key)))
+    genomes = jax.vmap(lambda k: lsystem.random_genome(k, config.num_labels))(
+        jax.random.split(key_genomes, config.population))
+    minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
+    return State(
+        key=jax.random.key_data(key_run),
+        generation=jnp.int32(0),
+        evaluations=jnp.int32(0),
+        genomes=genomes,
+        fitness=minus_inf,
+        scores=minus_inf,
+        best_genome=genomes[0],
+        best_fitness=jnp.float32(-jnp.inf),
+    )
+
+
+def pairwise_edit_distance(genomes):
+    """`i32[P, P]` edit distances between all genomes."""
+    row = jax.vmap(lsystem.edit_distance, in_axes=(None, 0))
+    return jax.vmap(row, in_axes=(0, None))(genomes, genomes)
+
+
+def diversity_scores(fitness, distance, tolerance=0.1, factor=3.0):
+    """Apply the diversity rule (module docstring) to raw fitness.
+
+    Args:
+        fitness: `f32[P]` raw fitness (-inf for failed).
+        distance: `[P, P]` edit distances.
+        tolerance: relative fitness closeness (0.1).
+        factor: edit distance per rank of gap below which the lower-ranked is a duplicate.
+
+    Returns:
+        `f32[P]`: the fitness, with each duplicate's set to 0.
+    """
+    f = ops.sanitize_fitness(fitness)
+    ok = jnp.isfinite(f)
+    rank = jnp.argsort(ops.rank_order(f))  # 0 = best
+    higher = rank[:, None] < rank[None, :]  # [i, j]: i outranks j
+    gap = (rank[None, :] - rank[:, None]).astype(jnp.float32)
+    both = ok[:, None] & ok[None, :]
+    fi, fj = f[:, None], f[None, :]
+    safe_i, safe_j = jnp.where(both, fi, 0.0), jnp.where(both, fj, 0.0)
+    equal = safe_i == safe_j
+    close = jnp.abs(safe_i - safe_j) <= tolerance * jnp.minimum(jnp.abs(safe_i), jnp.abs(safe_j))
+    near = distance.astype(jnp.float32) < factor * gap
+    duplicate = jnp.any(higher & both & (equal | (close & near)), axis=0)
+    return jnp.where(duplicate, 0.0, f)
+
+
+def stage_iterations(iterations, stages: int):
+    """Iterations of the `stages` trajectory stages: `ceil(j * n / S)`, `j = 1 .. S`, at
+    least 1; the last is `n` itself (traceable in `iterations`)."""
+    j = jnp.arange(1, stages + 1, dtype=jnp.int32)
+    return jnp.maximum((j * iterations + stages - 1) // stages, 1).astype(jnp.int32)
+
+
+def _evaluate(genomes, iterations, cfg: Config):
+    """Grow and roll out every genome (at every trajectory stage): `(fitness f32[P], info)`."""
+    capacity = cfg.capacity
+    stages = 1 if cfg.trajectory == "final" else cfg.trajectory_stages
+    p = genomes.shape[0]
+    flat_genomes = jnp.repeat(genomes, stages, axis=0)
+    flat_iterations = jnp.tile(stage_iterations(iterations, stages), p)
+    grown = jax.vmap(lambda g, n: lsystem.grow(g, n, capacity))(flat_genomes, flat_iterations)
+    cycle = physics.StiffnessCycle(period=float(cfg.cycle_period), low=cfg.cycle_low)
+    material = physics.Material.best_guess()
+
+    def rollout(mesh):
+        r = physics.simulate(mesh, material, cfg.steps, stiffness_cycle=cycle, config=cfg.sim)
+        return fitnesslib.cycle_distance(r.centroid, cfg.cycle_period, cfg.fitness_filter,
+                                         cfg.fitness_window, failed=r.failed)
+
+    per_stage = ops.sanitize_fitness(jax.vmap(rollout)(grown.mesh)).reshape(p, stages)
+    if cfg.trajectory == "max":
+        fitness = jnp.max(per_stage, axis=1)
+    else:
+        # "final" has one stage; "mean" averages them (a failed stage fails the genome).
+        fitness = jnp.mean(per_stage, axis=1)
+    final = jax.tree.map(lambda x: x.reshape((p, stages) + x.shape[1:])[:, -1], grown)
+    info = {
+        "num_tets": jnp.sum(final.mesh.tet_mask, axis=-1).astype(jnp.int32),
+        "overflowed": jnp.sum(final.overflowed).astype(jnp.int32),
+        "stage_fitness": per_stage,
+    }
+    return fitness, info
+
+
+def _generation(state: State, params: dict, cfg: Config):
+    TRACES["count"] += 1
+    g = state.generation
+    iterations = iterations_at(g, cfg)
+    fitness, info = _evaluate(state.genomes, iterations, cfg)
+    distance = pairwise_edit_distance(state.genomes)
+    if cfg.diversity:
+        scores = diversity_scores(fitness, distance, params["diversity_tolerance"],
+                                  params["diversity_factor"])
+    else:
+        scores = fitness
+    best_genome, best_fitness = schemes.best_of(state.genomes, fitness)
+
+    # Elites by score; parents fitness-proportional on score; 40 % crossover, 60 % mutation.
+    key, key_parents, key_cross, key_mutate = jax.random.split(
+        jax.random.wrap_key_data(state.key), 4)
+    num_offspring = cfg.population - cfg.num_elites
+    num_cross = cfg.num_crossover
+    num_mutate = num_offspring - num_cross
+    parents = ops.roulette_selection(key_parents, scores, 2 * num_cross + num_mutate)
+    first = state.genomes[parents[:num_cross]]
+    second = state.genomes[parents[num_cross:2 * num_cross]]
+    crossed = jax.vmap(lsystem.crossover)(jax.random.split(key_cross, num_cross), first, second)
+    mutated = jax.vmap(lsystem.mutate)(jax.random.split(key_mutate, num_mutate),
+                                       state.genomes[parents[2 * num_cross:]])
+    offspring = jnp.concatenate([crossed, mutated], axis=0)
+    genomes = ops.with_elites(state.genomes, scores, offspring, cfg.num_elites)
+
+    p = cfg.population
+    evaluations = state.evaluations + p * (1 if cfg.trajectory == "final"
+                                           else cfg.trajectory_stages)
+    new_state = State(
+        key=jax.random.key_data(key),
+        generation=g + 1,
+        evaluations=evaluations,
+        genomes=genomes,
+        fitness=fitness,
+        scores=scores,
+        best_genome=best_genome,
+        best_fitness=best_fitness,
+    )
+    off_diagonal = jnp.sum(distance) / max(p * (p - 1), 1)
+    metrics = {
+        "generation": g,
+        "iterations": iterations,
+        "fitness": fitness,
+        "scores": scores,
+        **schemes.population_stats(fitness, ""),
+        "best_genome": best_genome,
+        "diversity": off_diagonal.astype(jnp.float32),
+        "num_zeroed": jnp.sum((scores == 0) & (fitness != 0)).astype(jnp.int32),
+        "num_tets": info["num_tets"],
+        "overflowed": info["overflowed"],
+        "stage_fitness": info["stage_fitness"],
+        "evaluations": evaluations,
+    }
+    return new_state, metrics
+
+
+_compiled = jax.jit(_generation, static_argnames=("cfg",))
+
+
+def make_generation(config: Config):
+    """The compiled `generation(state) -> (state, metrics)` for `config`.
+
+    Metrics: `generation`, `iterations` used, `fitness` `f32[P]` (raw) and `scores` (after
+    the diversity rule), `best`/`mean`/`median`/`failed` of the raw fitness, `best_genome`,
+    `diversity` (mean pairwise edit distance), `num_zeroed` (genomes the diversity rule
+    zeroed), `num_tets` `i32[P]` of the grown bodies, `overflowed` (how many), and
+    `stage_fitness` `f32[P, S]` along the trajectory, `evaluations` so far.
+    """
+    static, params = schemes.static_part(config), schemes.dynamic_part(config)
+    return lambda state: _compiled(state, params, cfg=static)
+
+
+def run_generation(state: State, config: Config):
+    """One generation with `wall_seconds` (host time of the compiled call) in the metrics."""
+    return schemes.timed(make_generation(config), state)
+
+
+def phenotype(genome, config: Config, generation: int | None = None):
+    """The grown body (`lsystem.Grown`) of `genome` at the iterations of `generation`
+    (default: the end count), e.g. to export the best robot with `mesh.save_stl`."""
+    n = config.iterations if generation is None else int(iterations_at(generation, config))
+    return lsystem.grow(jnp.asarray(genome, jnp.int32), n, config.capacity)
+
+
+def best(state: State, config: Config) -> dict:
+    """The best genome of the last evaluation, printable and exportable (host)."""
+    genome = np.asarray(state.best_genome)
+    last = max(int(state.generation) - 1, 0)
+    return {
+        "scheme": "developmental",
+        "generation": int(state.generation),
+        "fitness": float(state.best_fitness),
+        "iterations": int(iterations_at(last, config)),
+        "genome": genome.tolist(),
+        "rules": lsystem.format(genome),
+    }

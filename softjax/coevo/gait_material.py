@@ -1,0 +1,326 @@
+"""Gait-Material: co-evolve material properties and gaits on a fixed body and fixed muscles.
+
+Rieffel et al. 2014, section 4: the caterpillar with 8 fixed muscles (4 per side,
+`mesh.gait_material_muscles`); a population of gaits (8 x (period, phase, duty)) and one of
+materials (the 4 values of `physics.MATERIAL_BOUNDS`), 40 each. Gaits are evaluated with a
+reference material, materials with a reference gait, initially fixed best guesses; every
+10th generation each population takes the other's current best as its new reference.
+Both populations are evaluated every generation, together in one batch of 2 x 40 rollouts.
+
+Mesh-resolution scaling (section 4.2, `schedules.ResolutionSchedule`): with 0 switches
+the run stays on `end_resolution`; otherwise it starts on "low" and switches every
+`resolution_every` (30) generations through evenly picked intermediate meshes to the end
+mesh. At a switch (done on the host, in `run_generation`) the muscles move to the new mesh
+by position (`mesh.muscles_to_mesh`) and both populations, their fitness and the
+references carry over unchanged. The generation is compiled once per resolution (jax caches
+it by the mesh's shapes), so a run recompiles only at its switches.
+
+Choices the paper leaves open: as in `gait_muscle` (gait bounds, GA settings); the best-
+guess material is `physics.Material.best_guess()`, the best-guess gait
+`schemes.best_guess_gait`; the material genome is mutated with the same per-locus rate and
+relative scale as the gaits and crossed over at two points of its 4 loci; 150 generations
+by default, enough for 4 switches every 30 generations to spend 30 on each mesh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from softjax import mesh as meshlib
+from softjax import physics
+from softjax.coevo import fitness as fitnesslib
+from softjax.coevo import operators as ops
+from softjax.coevo import schedules, schemes
+
+NUM_MUSCLES = 8
+FITNESSES = ("distance", "forward_distance")
+MATERIAL_LOWER = np.array([lo for lo, _ in physics.MATERIAL_BOUNDS.values()], np.float32)
+MATERIAL_UPPER = np.array([hi for _, hi in physics.MATERIAL_BOUNDS.values()], np.float32)
+
+# Incremented each time the generation function is traced (tests count recompilations).
+TRACES = {"count": 0}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Gait-Material settings; defaults are the paper's where it gives them.
+
+    Dynamic fields (`DYNAMIC`) are traced arguments of the compiled generation; changing
+    them does not recompile.
+    """
+
+    DYNAMIC: ClassVar[tuple[str, ...]] = ("mutation_rate", "mutation_scale", "crossover_rate")
+
+    population: int = 40
+    generations: int = 150
+    swap_every: int = 10
+    steps: int = 8000
+    end_resolution: str = "low"
+    num_switches: int = 0
+    resolution_every: int = 30
+    period_min: float = 20.0
+    period_max: float = 200.0
+    duty_min: float = 0.1
+    duty_max: float = 0.9
+    mutation_rate: float = 0.1
+    mutation_scale: float = 0.1
+    boundary: str = "reflect"
+    crossover_rate: float = 0.5
+    num_elites: int = 2
+    selection: str = "tournament"
+    tournament_size: int = 3
+    fitness: str = "distance"
+    sim: physics.SimConfig = physics.SimConfig()
+
+    def __post_init__(self):
+        schemes.check_positive_int("population", self.population, 2)
+        schemes.check_positive_int("generations", self.generations)
+        schemes.check_positive_int("swap_every", self.swap_every)
+        schemes.check_positive_int("steps", self.steps)
+        schemes.check_positive_int("resolution_every", self.resolution_every)
+        schemes.check_positive_int("tournament_size", self.tournament_size)
+        schemes.check_choice("end_resolution", self.end_resolution, meshlib.RESOLUTIONS)
+        schemes.check_choice("boundary", self.boundary, ("clip", "reflect"))
+        schemes.check_choice("selection", self.selection, ("tournament", "roulette"))
+        schemes.check_choice("fitness", self.fitness, FITNESSES)
+        for name in ("mutation_rate", "crossover_rate"):
+            schemes.check_range(name, getattr(self, name), 0.0, 1.0)
+        schemes.check_range("mutation_scale", self.mutation_scale, 0.0, np.inf)
+        if not 0 <= self.num_elites < self.population:
+            raise ValueError(f"num_elites must be in [0, population), got {self.num_elites}")
+        if not 0 < self.period_min <= self.period_max:
+            raise ValueError(f"need 0 < period_min <= period_max, got {self.period_min}, "
+                             f"{self.period_max}")
+        if not 0 <= self.duty_min <= self.duty_max <= 1:
+            raise ValueError(f"need 0 <= duty_min <= duty_max <= 1, got {self.duty_min}, "
+                             f"{self.duty_max}")
+        self.schedule  # noqa: B018 -- validates end_resolution with num_switches
+
+    @property
+    def schedule(self) -> schedules.ResolutionSchedule:
+        return schedules.ResolutionSchedule.create(self.end_resolution, self.num_switches,
+                                                   self.resolution_every)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Everything a run needs to continue exactly (P = population, M = 8 muscles).
+
+    Attributes:
+        key: `u32[2]` key data.
+        generation: `i32[]` generations done.
+        evaluations: `i32[]` rollouts done.
+        stage: `i32[]` index into `config.schedule.stages` of the current mesh.
+        pairs: `i32[M, 2]` the fixed muscles on the current mesh.
+        gaits: `f32[P, M, 3]`, materials: `f32[P, 4]`: the individuals to evaluate next.
+        gait_fitness, material_fitness: `f32[P]` of the last evaluation (-inf before).
+        best_gait, best_material (with `*_fitness`): best of the last evaluation.
+        ref_gait, ref_material: the references each population is evaluated with.
+    """
+
+    key: jax.Array
+    generation: jax.Array
+    evaluations: jax.Array
+    stage: jax.Array
+    pairs: jax.Array
+    gaits: jax.Array
+    materials: jax.Array
+    gait_fitness: jax.Array
+    material_fitness: jax.Array
+    best_gait: jax.Array
+    best_gait_fitness: jax.Array
+    best_material: jax.Array
+    best_material_fitness: jax.Array
+    ref_gait: jax.Array
+    ref_material: jax.Array
+
+
+@functools.lru_cache(maxsize=8)
+def body(resolution: str) -> meshlib.TetMesh:
+    """The caterpillar at `resolution`, placed on the ground (cached)."""
+    return meshlib.place_on_ground(meshlib.caterpillar(resolution))
+
+
+def _bounds(cfg: Config):
+    return schemes.gait_bounds(NUM_MUSCLES, cfg.period_min, cfg.period_max, cfg.duty_min,
+                               cfg.duty_max)
+
+
+def num_generations(config: Config) -> int:
+    return config.generations
+
+
+def init(key, config: Config) -> State:
+    """A fresh run: random gaits and materials, best-guess references, first mesh."""
+    mesh = body(config.schedule.stages[0])
+    pairs = jnp.asarray(meshlib.gait_material_muscles(mesh), jnp.int32)
+    key_gait, key_material, key_run = jax.random.split(
+        jax.random.wrap_key_data(schemes.key_data(key)), 3)
+    lower, upper = _bounds(config)
+    gaits = schemes.random_gaits(key_gait, config.population, lower, upper)
+    materials = schemes.random_gaits(key_material, config.population,
+                                     jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER))
+    ref_gait = schemes.best_guess_gait(mesh, pairs)
+    ref_material = physics.Material.best_guess().as_array()
+    minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
+    return State(
+        key=jax.random.key_data(key_run),
+        generation=jnp.int32(0),
+        evaluations=jnp.int32(0),
+        stage=jnp.int32(0),
+        pairs=pairs,
+        gaits=gaits,
+        materials=materials,
+        gait_fitness=minus_inf,
+        material_fitness=minus_inf,
+        best_gait=ref_gait,
+        best_gait_fitness=jnp.float32(-jnp.inf),
+        best_material=ref_material,
+        best_material_fitness=jnp.float32(-jnp.inf),
+        ref_gait=ref_gait,
+        ref_material=ref_material,
+    )
+
+
+def _generation(state: State, mesh, params: dict, cfg: Config):
+    TRACES["count"] += 1
+    g = state.generation
+    p = cfg.population
+    # Every `swap_every` generations each population takes the other's current best.
+    swapped = (g > 0) & (g % cfg.swap_every == 0)
+    ref_gait = jnp.where(swapped, state.best_gait, state.ref_gait)
+    ref_material = jnp.where(swapped, state.best_material, state.ref_material)
+
+    # One batch: P gaits with the reference material, then P materials with the reference gait.
+    gaits = jnp.concatenate([state.gaits, jnp.broadcast_to(ref_gait, state.gaits.shape)])
+    materials = jnp.concatenate(
+        [jnp.broadcast_to(ref_material, state.materials.shape), state.materials])
+    pairs = jnp.broadcast_to(state.pairs, (2 * p,) + state.pairs.shape)
+    centroid, failed = schemes.simulate_gaits(mesh, pairs, gaits, materials, cfg.steps, cfg.sim)
+    fitness = ops.sanitize_fitness(jax.vmap(getattr(fitnesslib, cfg.fitness))(centroid, failed))
+    gait_fitness, material_fitness = fitness[:p], fitness[p:]
+    best_gait, best_gait_fitness = schemes.best_of(state.gaits, gait_fitness)
+    best_material, best_material_fitness = schemes.best_of(state.materials, material_fitness)
+
+    key, key_gait, key_material = jax.random.split(jax.random.wrap_key_data(state.key), 3)
+    lower, upper = _bounds(cfg)
+    m_lower, m_upper = jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER)
+    mutate_gait, cross = schemes.gait_ops(lower, upper, cfg.boundary)
+    mutate_material, _ = schemes.gait_ops(m_lower, m_upper, cfg.boundary)
+    rate, scale = params["mutation_rate"], params["mutation_scale"]
+    common = dict(num_elites=cfg.num_elites, crossover=cross,
+                  crossover_rate=params["crossover_rate"], selection=cfg.selection,
+                  tournament_size=cfg.tournament_size)
+    next_gaits = ops.breed(key_gait, state.gaits, gait_fitness, **common,
+                           mutate=lambda k, x: mutate_gait(k, x, rate, scale))
+    next_materials = ops.breed(key_material, state.materials, material_fitness, **common,
+                               mutate=lambda k, x: mutate_material(k, x, rate, scale))
+
+    evaluations = state.evaluations + 2 * p
+    new_state = dataclasses.replace(
+        state,
+        key=jax.random.key_data(key),
+        generation=g + 1,
+        evaluations=evaluations,
+        gaits=next_gaits,
+        materials=next_materials,
+        gait_fitness=gait_fitness,
+        material_fitness=material_fitness,
+        best_gait=best_gait,
+        best_gait_fitness=best_gait_fitness,
+        best_material=best_material,
+        best_material_fitness=best_material_fitness,
+        ref_gait=ref_gait,
+        ref_material=ref_material,
+    )
+    metrics = {
+        "generation": g,
+        "swapped": swapped,
+        "stage": state.stage,
+        "num_tets": jnp.sum(mesh.tet_mask).astype(jnp.int32),
+        **schemes.population_stats(fitness, ""),
+        **schemes.population_stats(gait_fitness, "gait_"),
+        **schemes.population_stats(material_fitness, "material_"),
+        "gait_fitness": gait_fitness,
+        "material_fitness": material_fitness,
+        "best_gait": best_gait,
+        "best_material": best_material,
+        "ref_gait": ref_gait,
+        "ref_material": ref_material,
+        "gait_diversity": ops.mean_pairwise_distance(state.gaits, lower, upper),
+        "material_diversity": ops.mean_pairwise_distance(state.materials, m_lower, m_upper),
+        "evaluations": evaluations,
+    }
+    return new_state, metrics
+
+
+_compiled = jax.jit(_generation, static_argnames=("cfg",))
+
+
+def switch_resolution(state: State, config: Config) -> State:
+    """Bring `state` onto the mesh that the schedule prescribes for its generation (host).
+
+    Returns `state` itself when no switch is due; otherwise the muscles are moved to the
+    new mesh by position and everything else carries over.
+    """
+    schedule = config.schedule
+    stage = schedule.stage_at(int(state.generation))
+    old = int(state.stage)
+    if stage == old:
+        return state
+    old_mesh, new_mesh = body(schedule.stages[old]), body(schedule.stages[stage])
+    pairs = meshlib.muscles_to_mesh(np.asarray(state.pairs), old_mesh, new_mesh)
+    return dataclasses.replace(state, stage=jnp.int32(stage),
+                               pairs=jnp.asarray(pairs, jnp.int32))
+
+
+def make_generation(config: Config):
+    """`generation(state) -> (state, metrics)`: the resolution switch due (host), then the
+    generation compiled for that mesh.
+
+    Metrics: `generation`, `swapped` (references exchanged at the start of this
+    generation), `stage` (index into `config.schedule.stages`), `num_tets` of the mesh,
+    `best`/`mean`/`median`/`failed` over both populations' rollouts and per population
+    (`gait_*`, `material_*`), `gait_fitness`, `material_fitness` `f32[P]`, `best_gait`,
+    `best_material`, `ref_gait`, `ref_material`, `gait_diversity` and
+    `material_diversity` (mean pairwise distance scaled to the bounds), `evaluations`.
+    """
+    static, params = schemes.static_part(config), schemes.dynamic_part(config)
+    stages = config.schedule.stages
+
+    def generation(state):
+        state = switch_resolution(state, config)
+        return _compiled(state, body(stages[int(state.stage)]), params, cfg=static)
+
+    return generation
+
+
+def run_generation(state: State, config: Config):
+    """One generation with `wall_seconds` (host time, switch included) in the metrics."""
+    return schemes.timed(make_generation(config), state)
+
+
+def best(state: State, config: Config) -> dict:
+    """The best robot of the last evaluation, printable and exportable (host): the better of
+    (best gait, reference material) and (reference gait, best material)."""
+    gait_wins = float(state.best_gait_fitness) >= float(state.best_material_fitness)
+    gait = state.best_gait if gait_wins else state.ref_gait
+    material = state.ref_material if gait_wins else state.best_material
+    fit = state.best_gait_fitness if gait_wins else state.best_material_fitness
+    return {
+        "scheme": "gait_material",
+        "generation": int(state.generation),
+        "fitness": float(fit),
+        "resolution": config.schedule.stages[int(state.stage)],
+        "gait": schemes.gait_table(gait),
+        "material": dict(zip(physics.MATERIAL_BOUNDS, map(float, np.asarray(material)),
+                             strict=True)),
+        "muscles": np.asarray(state.pairs).tolist(),
+    }

@@ -1,0 +1,351 @@
+"""Gait-Muscle: co-evolve muscle attachment vertices and firing patterns on a fixed body.
+
+Rieffel et al. 2014, section 3: the caterpillar with 10 muscles; two populations, gaits
+(10 x (period, phase, duty)) and attachments (10 x (v1, v2)); per-locus mutation and
+two-point crossover on each; a see-saw: gaits evolve first against a hand-picked set of
+attachments, after 200 generations the current-best gait becomes the fixed reference
+against which the attachments evolve, after another 200 the current-best attachments
+become the reference for the gaits, and so on until 2000 generations of each. Fitness is
+the distance travelled in 8000 steps. Material is fixed (`Material.best_guess()`).
+
+Choices the paper leaves open (all config fields):
+
+* Gait bounds: period 20..200 steps (1/3 s .. 3.3 s), phase 0..200 steps (a delay of up
+  to one longest period), duty 0.1..0.9 (a muscle always on or always off is no gait).
+* Initial reference gait: `schemes.best_guess_gait`, a tail-to-head peristaltic wave with
+  a 60-step period and duty 0.5, both sides in step. It is used only if the attachments
+  evolve first (`first="attachments"`); otherwise the first reference gait is evolved.
+* Initial attachments population: random surface-vertex pairs ("random", the default, so
+  that any symmetry that emerges is not inherited), or the hand-placed layout as
+  individual 0 and random pairs for the rest ("initial").
+* Attachment mutation: a mutated end walks to a neighbouring surface vertex ("neighbour",
+  the small step that matches Gaussian per-locus mutation of the gaits) or jumps to any
+  surface vertex ("surface"). A muscle whose two ends meet is inactive.
+* Population 40 (the paper gives 40 for gait-material, whose scheme "is identical"),
+  2 elites, tournaments of 3, crossover rate 0.5, per-locus mutation rate 0.1 with a
+  standard deviation of 0.1 of the range, reflected into bounds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from softjax import mesh as meshlib
+from softjax import physics
+from softjax.coevo import fitness as fitnesslib
+from softjax.coevo import operators as ops
+from softjax.coevo import schemes
+
+NUM_MUSCLES = 10
+FIRST = ("gait", "attachments")
+ATTACHMENT_MUTATIONS = ("neighbour", "surface")
+ATTACHMENT_INITS = ("random", "initial")
+FITNESSES = ("distance", "forward_distance")
+
+# Incremented each time the generation function is traced (tests count recompilations).
+TRACES = {"count": 0}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Gait-Muscle settings; defaults are the paper's where it gives them.
+
+    Dynamic fields (`DYNAMIC`) are passed to the compiled generation as traced values, so
+    changing them does not recompile; every other field is static.
+    """
+
+    DYNAMIC: ClassVar[tuple[str, ...]] = (
+        "mutation_rate", "mutation_scale", "crossover_rate", "attachment_mutation_rate",
+    )
+
+    population: int = 40
+    generations_each: int = 2000
+    switch_every: int = 200
+    first: str = "gait"
+    steps: int = 8000
+    resolution: str = "low"
+    period_min: float = 20.0
+    period_max: float = 200.0
+    duty_min: float = 0.1
+    duty_max: float = 0.9
+    mutation_rate: float = 0.1
+    mutation_scale: float = 0.1
+    boundary: str = "reflect"
+    crossover_rate: float = 0.5
+    attachment_mutation: str = "neighbour"
+    attachment_mutation_rate: float = 0.1
+    attachment_init: str = "random"
+    num_elites: int = 2
+    selection: str = "tournament"
+    tournament_size: int = 3
+    fitness: str = "distance"
+    sim: physics.SimConfig = physics.SimConfig()
+
+    def __post_init__(self):
+        schemes.check_positive_int("population", self.population, 2)
+        schemes.check_positive_int("generations_each", self.generations_each)
+        schemes.check_positive_int("switch_every", self.switch_every)
+        schemes.check_positive_int("steps", self.steps)
+        schemes.check_positive_int("tournament_size", self.tournament_size)
+        schemes.check_choice("first", self.first, FIRST)
+        schemes.check_choice("resolution", self.resolution, meshlib.RESOLUTIONS)
+        schemes.check_choice("boundary", self.boundary, ("clip", "reflect"))
+        schemes.check_choice("attachment_mutation", self.attachment_mutation,
+                             ATTACHMENT_MUTATIONS)
+        schemes.check_choice("attachment_init", self.attachment_init, ATTACHMENT_INITS)
+        schemes.check_choice("selection", self.selection, ("tournament", "roulette"))
+        schemes.check_choice("fitness", self.fitness, FITNESSES)
+        for name in ("mutation_rate", "crossover_rate", "attachment_mutation_rate"):
+            schemes.check_range(name, getattr(self, name), 0.0, 1.0)
+        schemes.check_range("mutation_scale", self.mutation_scale, 0.0, np.inf)
+        if not 0 <= self.num_elites < self.population:
+            raise ValueError(f"num_elites must be in [0, population), got {self.num_elites}")
+        if not 0 < self.period_min <= self.period_max:
+            raise ValueError(f"need 0 < period_min <= period_max, got {self.period_min}, "
+                             f"{self.period_max}")
+        if not 0 <= self.duty_min <= self.duty_max <= 1:
+            raise ValueError(f"need 0 <= duty_min <= duty_max <= 1, got {self.duty_min}, "
+                             f"{self.duty_max}")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Everything a run needs to continue exactly (P = population, M = 10 muscles).
+
+    Attributes:
+        key: `u32[2]` key data.
+        generation: `i32[]` generations done.
+        evaluations: `i32[]` rollouts done.
+        gaits: `f32[P, M, 3]` (period, phase, duty), the gaits to evaluate next.
+        attachments: `i32[P, M, 2]` vertex pairs, the attachments to evaluate next.
+        gait_fitness, attachment_fitness: `f32[P]`, fitness of each population's last
+            evaluation (-inf before its first).
+        best_gait, best_attachment: the best of each population's last evaluation.
+        best_gait_fitness, best_attachment_fitness: `f32[]`.
+        ref_gait, ref_attachment: the references the other population is evaluated with.
+    """
+
+    key: jax.Array
+    generation: jax.Array
+    evaluations: jax.Array
+    gaits: jax.Array
+    attachments: jax.Array
+    gait_fitness: jax.Array
+    attachment_fitness: jax.Array
+    best_gait: jax.Array
+    best_gait_fitness: jax.Array
+    best_attachment: jax.Array
+    best_attachment_fitness: jax.Array
+    ref_gait: jax.Array
+    ref_attachment: jax.Array
+
+
+class Body(NamedTuple):
+    """Host-built arrays of the fixed body, passed to the compiled generation."""
+
+    mesh: meshlib.TetMesh
+    surface: jax.Array  # i32[S] surface vertices, the candidate attachment points
+    neighbours: jax.Array  # i32[V, D] surface neighbours (padded with -1)
+    num_neighbours: jax.Array  # i32[V]
+    initial: jax.Array  # i32[M, 2] hand-placed attachments
+
+
+@functools.lru_cache(maxsize=8)
+def body(resolution: str) -> Body:
+    """The caterpillar at `resolution`, on the ground, with its attachment tables (cached)."""
+    mesh = meshlib.place_on_ground(meshlib.caterpillar(resolution))
+    surface = meshlib.surface_vertices(mesh)
+    table, counts = ops.neighbour_table(mesh.edges, mesh.max_vertices, vertices=surface,
+                                        edge_mask=mesh.edge_mask)
+    return Body(mesh, jnp.asarray(surface, jnp.int32), jnp.asarray(table),
+                jnp.asarray(counts), jnp.asarray(meshlib.gait_muscle_initial(mesh), jnp.int32))
+
+
+def _bounds(cfg: Config):
+    return schemes.gait_bounds(NUM_MUSCLES, cfg.period_min, cfg.period_max, cfg.duty_min,
+                               cfg.duty_max)
+
+
+def num_generations(config: Config) -> int:
+    """Total generations: `generations_each` of each population."""
+    return 2 * config.generations_each
+
+
+def evolving_at(generation, config: Config):
+    """Which population evolves at `generation`: 0 gaits, 1 attachments (traceable)."""
+    first = FIRST.index(config.first)
+    return (generation // config.switch_every + first) % 2
+
+
+def init(key, config: Config) -> State:
+    """A fresh run: random gaits, attachments per `config.attachment_init`."""
+    b = body(config.resolution)
+    key_gait, key_attach, key_run = jax.random.split(jax.random.wrap_key_data(
+        schemes.key_data(key)), 3)
+    lower, upper = _bounds(config)
+    gaits = schemes.random_gaits(key_gait, config.population, lower, upper)
+    pick = jax.random.randint(key_attach, (config.population, NUM_MUSCLES, 2), 0,
+                              b.surface.shape[0])
+    attachments = b.surface[pick]
+    if config.attachment_init == "initial":
+        attachments = attachments.at[0].set(b.initial)
+    ref_gait = schemes.best_guess_gait(b.mesh, b.initial)
+    minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
+    return State(
+        key=jax.random.key_data(key_run),
+        generation=jnp.int32(0),
+        evaluations=jnp.int32(0),
+        gaits=gaits,
+        attachments=attachments,
+        gait_fitness=minus_inf,
+        attachment_fitness=minus_inf,
+        best_gait=ref_gait,
+        best_gait_fitness=jnp.float32(-jnp.inf),
+        best_attachment=b.initial,
+        best_attachment_fitness=jnp.float32(-jnp.inf),
+        ref_gait=ref_gait,
+        ref_attachment=b.initial,
+    )
+
+
+def _generation(state: State, b: Body, params: dict, cfg: Config):
+    TRACES["count"] += 1
+    g = state.generation
+    evolving = evolving_at(g, cfg)
+    evolve_gait = evolving == 0
+    # See-saw: at a switch, the population that has been evolving hands its current best
+    # to the other as the fixed reference.
+    switched = (g > 0) & (g % cfg.switch_every == 0)
+    ref_gait = jnp.where(switched & ~evolve_gait, state.best_gait, state.ref_gait)
+    ref_attachment = jnp.where(switched & evolve_gait, state.best_attachment,
+                               state.ref_attachment)
+
+    # Evaluate: the evolving population against the other's reference, in one batch.
+    pairs = jnp.where(evolve_gait, ref_attachment[None], state.attachments)
+    gaits = jnp.where(evolve_gait, state.gaits, ref_gait[None])
+    material = physics.Material.best_guess().as_array()
+    materials = jnp.broadcast_to(material, (cfg.population, material.shape[-1]))
+    centroid, failed = schemes.simulate_gaits(b.mesh, pairs, gaits, materials, cfg.steps,
+                                              cfg.sim)
+    score = jax.vmap(getattr(fitnesslib, cfg.fitness))(centroid, failed)
+    fitness = ops.sanitize_fitness(score)
+
+    gait_fitness = jnp.where(evolve_gait, fitness, state.gait_fitness)
+    attachment_fitness = jnp.where(evolve_gait, state.attachment_fitness, fitness)
+    top_gait, top_gait_fitness = schemes.best_of(state.gaits, fitness)
+    top_attachment, top_attachment_fitness = schemes.best_of(state.attachments, fitness)
+    best_gait = jnp.where(evolve_gait, top_gait, state.best_gait)
+    best_gait_fitness = jnp.where(evolve_gait, top_gait_fitness, state.best_gait_fitness)
+    best_attachment = jnp.where(evolve_gait, state.best_attachment, top_attachment)
+    best_attachment_fitness = jnp.where(evolve_gait, state.best_attachment_fitness,
+                                        top_attachment_fitness)
+
+    # Breed both (cheap beside the rollouts) and keep the offspring of the evolving one.
+    key, key_gait, key_attach = jax.random.split(jax.random.wrap_key_data(state.key), 3)
+    lower, upper = _bounds(cfg)
+    mutate_gait, cross = schemes.gait_ops(lower, upper, cfg.boundary)
+    if cfg.attachment_mutation == "neighbour":
+        mutate_attachment = lambda k, x: ops.neighbour_mutation(
+            k, x, params["attachment_mutation_rate"], b.neighbours, b.num_neighbours)
+    else:
+        mutate_attachment = lambda k, x: ops.candidate_mutation(
+            k, x, params["attachment_mutation_rate"], b.surface)
+    common = dict(num_elites=cfg.num_elites, crossover=cross,
+                  crossover_rate=params["crossover_rate"], selection=cfg.selection,
+                  tournament_size=cfg.tournament_size)
+    bred_gaits = ops.breed(
+        key_gait, state.gaits, fitness, **common,
+        mutate=lambda k, x: mutate_gait(k, x, params["mutation_rate"], params["mutation_scale"]))
+    bred_attachments = ops.breed(key_attach, state.attachments, fitness, **common,
+                                 mutate=mutate_attachment)
+
+    evaluations = state.evaluations + cfg.population
+    new_state = State(
+        key=jax.random.key_data(key),
+        generation=g + 1,
+        evaluations=evaluations,
+        gaits=jnp.where(evolve_gait, bred_gaits, state.gaits),
+        attachments=jnp.where(evolve_gait, state.attachments, bred_attachments),
+        gait_fitness=gait_fitness,
+        attachment_fitness=attachment_fitness,
+        best_gait=best_gait,
+        best_gait_fitness=best_gait_fitness,
+        best_attachment=best_attachment,
+        best_attachment_fitness=best_attachment_fitness,
+        ref_gait=ref_gait,
+        ref_attachment=ref_attachment,
+    )
+    positions = b.mesh.vertices[state.attachments]  # [P, M, 2, 3] rest positions, m
+    metrics = {
+        "generation": g,
+        "evolving": evolving,
+        "switched": switched,
+        "fitness": fitness,
+        **schemes.population_stats(fitness, ""),
+        **schemes.population_stats(gait_fitness, "gait_"),
+        **schemes.population_stats(attachment_fitness, "attachment_"),
+        "best_gait": best_gait,
+        "best_attachment": best_attachment,
+        "ref_gait": ref_gait,
+        "ref_attachment": ref_attachment,
+        "gait_diversity": ops.mean_pairwise_distance(state.gaits, lower, upper),
+        "attachment_diversity": ops.mean_pairwise_distance(positions),
+        "evaluations": evaluations,
+    }
+    return new_state, metrics
+
+
+_compiled = jax.jit(_generation, static_argnames=("cfg",))
+
+
+def make_generation(config: Config):
+    """The compiled `generation(state) -> (state, metrics)` for `config`.
+
+    Metrics: `generation`, `evolving` (0 gaits, 1 attachments), `switched` (a see-saw
+    switch happened at the start of this generation), `fitness` `f32[P]` of the evaluated
+    population and its `best`/`mean`/`median`/`failed`; the same per population
+    (`gait_*`, `attachment_*`, each from its last evaluation); `best_gait`,
+    `best_attachment`, `ref_gait`, `ref_attachment`; `gait_diversity` (mean pairwise
+    distance of the gaits scaled to their bounds), `attachment_diversity` (mean pairwise
+    distance of the attachment points, m); `evaluations` so far.
+    """
+    b = body(config.resolution)
+    static, params = schemes.static_part(config), schemes.dynamic_part(config)
+    return lambda state: _compiled(state, b, params, cfg=static)
+
+
+def run_generation(state: State, config: Config):
+    """One generation with `wall_seconds` (host time of the compiled call) in the metrics."""
+    return schemes.timed(make_generation(config), state)
+
+
+def best(state: State, config: Config) -> dict:
+    """The best robot of the last evaluation, printable and exportable (host).
+
+    It is the evolving population's best with the other population's reference.
+    """
+    if int(state.generation) == 0:
+        gait, pairs, fit, evolving = state.ref_gait, state.ref_attachment, -np.inf, None
+    else:
+        evolving = FIRST[int(evolving_at(int(state.generation) - 1, config))]
+        if evolving == "gait":
+            gait, pairs, fit = state.best_gait, state.ref_attachment, state.best_gait_fitness
+        else:
+            gait, pairs, fit = (state.ref_gait, state.best_attachment,
+                                state.best_attachment_fitness)
+    return {
+        "scheme": "gait_muscle",
+        "generation": int(state.generation),
+        "evolving": evolving,
+        "fitness": float(fit),
+        "resolution": config.resolution,
+        "gait": schemes.gait_table(gait),
+        "attachments": np.asarray(pairs).tolist(),
+    }

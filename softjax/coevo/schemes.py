@@ -1,0 +1,211 @@
+"""Machinery shared by the three co-design schemes (`gait_muscle`, `gait_material`,
+`developmental`): the registry entry type, the static/dynamic split of a config, host-side
+timing, population statistics, gait genomes and the batched gait evaluation.
+
+Each scheme is evosax-style ask/evaluate/tell with all state in one pytree:
+
+* `init(key, config) -> state`: the populations, their last fitness, the key data, the
+  generation counter, the reference individuals and the schedule position. The state holds
+  plain arrays only (key data, not key objects), so it checkpoints as it is, and resuming
+  from a saved state reproduces the unbroken run.
+* `make_generation(config) -> generation`, `generation(state) -> (state, metrics)`: one
+  generation: evaluate the current populations in one vmapped `physics.simulate` call,
+  record the metrics, breed the next populations. It is jit-compiled once per static
+  part of the config (and, for gait-material, per mesh resolution) and reused: configs
+  that differ only in dynamic fields (rates, scales: `Config.DYNAMIC`) share the
+  compiled function.
+* `run_generation(state, config) -> (state, metrics)`: the host wrapper that the app calls:
+  schedule switches that change array shapes (a new mesh resolution) happen here, and the
+  wall time of the jitted call is added to the metrics as `wall_seconds`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from softjax import physics
+from softjax.coevo import operators as ops
+
+GAIT_FIELDS = ("period", "phase", "duty")
+
+
+class Scheme(NamedTuple):
+    """A registry entry: what the app and the tests need to run a scheme."""
+
+    name: str
+    Config: type
+    init: Callable[..., Any]
+    make_generation: Callable[..., Callable]
+    run_generation: Callable[..., tuple]
+    best: Callable[..., dict]
+    num_generations: Callable[..., int]
+
+    def run(self, key, config, num_generations: int | None = None, state=None, callback=None):
+        """Run from `init(key, config)` (or from `state`) up to `num_generations` in total.
+
+        Returns:
+            `(state, history)`: the final state and the host copies of every generation's
+            metrics (empty when a `callback(state, metrics)` consumes them instead).
+        """
+        state = self.init(key, config) if state is None else state
+        total = self.num_generations(config) if num_generations is None else num_generations
+        history = []
+        while int(state.generation) < total:
+            state, metrics = self.run_generation(state, config)
+            if callback is None:
+                history.append(jax.device_get(metrics))
+            else:
+                callback(state, metrics)
+        return state, history
+
+
+# -------------------------------------------------------------------- configs
+def static_part(config):
+    """The config with its dynamic fields reset to their defaults: a hashable cache key.
+
+    Traced code reads only static fields from it; dynamic ones come from `dynamic_part`.
+    """
+    defaults = {f.name: f.default for f in dataclasses.fields(config) if f.name in config.DYNAMIC}
+    return dataclasses.replace(config, **defaults)
+
+
+def dynamic_part(config) -> dict:
+    """The dynamic fields as `f32` scalars, passed to the compiled generation as arguments."""
+    return {name: jnp.float32(getattr(config, name)) for name in config.DYNAMIC}
+
+
+def check_choice(name: str, value, choices):
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+
+
+def check_range(name: str, value, lo, hi):
+    if not (isinstance(value, int | float) and lo <= value <= hi):
+        raise ValueError(f"{name} must be a number in [{lo}, {hi}], got {value!r}")
+
+
+def check_positive_int(name: str, value, minimum: int = 1):
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+
+
+# -------------------------------------------------------------------- keys and timing
+def key_data(key) -> jax.Array:
+    """Raw `uint32` key data of a typed or raw key (what the state stores)."""
+    key = jnp.asarray(key) if not isinstance(key, jax.Array) else key
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return key
+
+
+def wrap_key(data) -> jax.Array:
+    return jax.random.wrap_key_data(data)
+
+
+def timed(generation, state):
+    """Call a compiled generation, wait for it, and add `wall_seconds` (host) to the metrics."""
+    start = time.perf_counter()
+    state, metrics = generation(state)
+    jax.block_until_ready((state, metrics))
+    metrics = dict(metrics)
+    metrics["wall_seconds"] = np.float64(time.perf_counter() - start)
+    return state, metrics
+
+
+# -------------------------------------------------------------------- statistics
+def population_stats(fitness, prefix: str) -> dict:
+    """`{prefix}best / mean / median` of a population's fitness; failed ones are left out
+    of the mean and median (NaN when all failed; best is then -inf)."""
+    ok = jnp.isfinite(fitness)
+    valid = jnp.where(ok, fitness, jnp.nan)
+    return {
+        f"{prefix}best": jnp.max(jnp.where(ok, fitness, -jnp.inf)),
+        f"{prefix}mean": jnp.nanmean(valid),
+        f"{prefix}median": jnp.nanmedian(valid),
+        f"{prefix}failed": jnp.sum(~ok).astype(jnp.int32),
+    }
+
+
+def best_of(population, fitness):
+    """The best genome of a population and its fitness (failed last, ties to lower index)."""
+    i = ops.rank_order(fitness)[0]
+    return jax.tree.map(lambda x: x[i], population), ops.sanitize_fitness(fitness)[i]
+
+
+# -------------------------------------------------------------------- gaits
+def gait_bounds(num_muscles: int, period_min, period_max, duty_min, duty_max):
+    """Per-locus bounds `(lower, upper)`, each `f32[num_muscles, 3]` over (period, phase,
+    duty); periods and phases in steps, the phase in `[0, period_max]`."""
+    lower = jnp.tile(jnp.array([period_min, 0.0, duty_min], jnp.float32), (num_muscles, 1))
+    upper = jnp.tile(jnp.array([period_max, period_max, duty_max], jnp.float32),
+                     (num_muscles, 1))
+    return lower, upper
+
+
+def random_gaits(key, num: int, lower, upper):
+    """`f32[num, M, 3]` gaits uniform within the bounds."""
+    u = jax.random.uniform(key, (num,) + lower.shape)
+    return lower + u * (upper - lower)
+
+
+def best_guess_gait(mesh, pairs, period: float = 60.0, duty: float = 0.5):
+    """A hand-made gait `f32[M, 3]`: a peristaltic wave from tail to head (host).
+
+    Every muscle fires with `period` steps (60 = 1 s) and `duty` (half the period); its
+    phase grows with the x of its midpoint from 0 at the rearmost muscle to 3/4 of a
+    period at the frontmost, the rear-to-front wave a caterpillar crawls with, both sides
+    in step. It is the reference gait before any gait has been evolved.
+    """
+    vertices = np.asarray(mesh.vertices, np.float64)
+    x = vertices[np.asarray(pairs)].mean(axis=1)[:, 0]
+    span = x.max() - x.min()
+    frac = (x - x.min()) / span if span > 0 else np.zeros_like(x)
+    gait = np.stack([np.full_like(x, period), 0.75 * period * frac, np.full_like(x, duty)], 1)
+    return jnp.asarray(gait, jnp.float32)
+
+
+def gait_ops(lower, upper, boundary: str):
+    """`(mutate(key, gait, rate, scale), crossover)` for real-valued genomes in bounds."""
+
+    def mutate(key, genome, rate, scale):
+        return ops.gaussian_mutation(key, genome, lower, upper, rate, scale, boundary)
+
+    return mutate, ops.two_point_crossover
+
+
+def simulate_gaits(mesh, pairs, gaits, materials, num_steps: int, sim: physics.SimConfig):
+    """Roll out a batch of muscle-driven robots on one mesh in one vmapped call.
+
+    Args:
+        mesh: one TetMesh, on the ground.
+        pairs: `i32[B, M, 2]` attachment vertices (a muscle with both ends on one vertex is
+            inactive).
+        gaits: `f32[B, M, 3]` (period, phase, duty), steps.
+        materials: `f32[B, 4]` in `physics.MATERIAL_BOUNDS` order.
+        num_steps: static horizon.
+        sim: simulator settings.
+
+    Returns:
+        `(centroid f32[B, num_steps + 1, 3], failed bool[B])`.
+    """
+
+    # simulate_population puts the batch on the innermost axis: the same numbers as
+    # jax.vmap(physics.simulate) (tested in test_physics), several times faster on a CPU.
+    muscles = physics.Muscles(pairs=pairs, period=gaits[..., 0], phase=gaits[..., 1],
+                              duty=gaits[..., 2], active=pairs[..., 0] != pairs[..., 1])
+    rollout = physics.simulate_population(mesh, physics.Material.from_array(materials),
+                                          num_steps, muscles=muscles, config=sim)
+    return rollout.centroid, rollout.failed
+
+
+def gait_table(gait) -> list[dict]:
+    """A gait as printable rows `{"period", "phase", "duty"}` (steps, steps, fraction)."""
+    gait = np.asarray(gait)
+    return [dict(zip(GAIT_FIELDS, map(float, row), strict=True)) for row in gait]

@@ -1,0 +1,403 @@
+"""The three co-design schemes: schedules, diversity rule, and one tiny seeded run of every
+registry entry (improvement, schedule timing, determinism, exact resume, no recompilation).
+"""
+
+import dataclasses
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from softjax import mesh as meshlib
+from softjax import physics
+from softjax.coevo import (
+    SCHEMES,
+    developmental,
+    fitness,
+    gait_material,
+    gait_muscle,
+    schedules,
+    schemes,
+)
+
+
+# ------------------------------------------------------------------ schedules
+@pytest.mark.parametrize(
+    "end, switches, expected",
+    [
+        ("low", 0, ("low",)),
+        ("max", 0, ("max",)),
+        ("medlow", 1, ("low", "medlow")),
+        ("med", 1, ("low", "med")),
+        ("med", 2, ("low", "medlow", "med")),
+        ("max", 2, ("low", "med", "max")),
+        ("max", 4, ("low", "medlow", "med", "high", "max")),
+    ],
+)
+def test_resolution_stages_follow_table1(end, switches, expected):
+    assert schedules.resolution_stages(end, switches) == expected
+
+
+def test_resolution_schedule_switches_every_30_generations():
+    schedule = schedules.ResolutionSchedule.create("max", 4)
+    assert schedule.switch_generations == (30, 60, 90, 120)
+    assert [schedule.resolution_at(g) for g in (0, 29, 30, 59, 60, 119, 120, 500)] == [
+        "low", "low", "medlow", "medlow", "med", "high", "max", "max"]
+    with pytest.raises(ValueError, match="num_switches"):
+        schedules.resolution_stages("medlow", 2)  # only two resolutions from low to medlow
+    with pytest.raises(ValueError, match="end"):
+        schedules.resolution_stages("ultra", 1)
+
+
+def test_iteration_schedule_runs_from_start_to_end():
+    counts = [int(schedules.iterations_at(g, 20, 100, 500)) for g in range(500)]
+    assert counts[0] == 20 and counts[-1] == 100
+    assert all(b >= a for a, b in zip(counts, counts[1:], strict=False))
+    assert counts[250] == 20 + 80 * 250 // 499
+
+
+def test_trajectory_stages_end_at_the_current_iterations():
+    np.testing.assert_array_equal(developmental.stage_iterations(20, 5), [4, 8, 12, 16, 20])
+    np.testing.assert_array_equal(developmental.stage_iterations(3, 5), [1, 2, 2, 3, 3])
+    np.testing.assert_array_equal(developmental.stage_iterations(7, 1), [7])
+
+
+# ------------------------------------------------------------------ diversity rule
+def _scores(fitness, distance):
+    return np.asarray(developmental.diversity_scores(jnp.array(fitness, jnp.float32),
+                                                     jnp.array(distance)))
+
+
+def test_diversity_equal_fitness_zeroes_the_lower_ranked_whatever_the_distance():
+    np.testing.assert_array_equal(_scores([2.0, 2.0], [[0, 99], [99, 0]]), [2.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    "f2, d, zeroed",
+    [
+        (0.95, 2, True),  # within 10 %, distance 2 < 3 x rank gap 1
+        (0.95, 3, False),  # not nearer than 3
+        (0.80, 0, False),  # identical genomes but 20 % apart in fitness
+        (0.91, 1, True),  # 0.09 <= 10 % of both 1.0 and 0.91
+        (0.905, 1, False),  # 0.095 is within 10 % of 1.0 but not of 0.905
+    ],
+)
+def test_diversity_close_and_near(f2, d, zeroed):
+    out = _scores([1.0, f2], [[0, d], [d, 0]])
+    assert out[0] == 1.0
+    assert (out[1] == 0.0) == zeroed
+
+
+def test_diversity_rank_gap_scales_the_distance_and_failed_stay_failed():
+    # Ranks: 0 (1.0), 2 (0.97), 1 (0.99), 3 (-inf). Genome 1 is 5 edits from the best, two
+    # ranks below it: 5 < 6, so it is a duplicate; genome 2, 5 edits from the best at one
+    # rank, is not (5 >= 3), nor from genome 1 (10 edits).
+    fitness = [1.0, 0.97, 0.99, -np.inf]
+    distance = [[0, 5, 5, 0], [5, 0, 10, 0], [5, 10, 0, 0], [0, 0, 0, 0]]
+    np.testing.assert_array_equal(_scores(fitness, distance),
+                                  np.float32([1.0, 0.0, 0.99, -np.inf]))
+    np.testing.assert_array_equal(_scores([-np.inf, -np.inf], [[0, 0], [0, 0]]),
+                                  [-np.inf, -np.inf])
+
+
+# ------------------------------------------------------------------ configs
+def test_configs_reject_bad_values():
+    with pytest.raises(ValueError, match="first"):
+        gait_muscle.Config(first="both")
+    with pytest.raises(ValueError, match="num_switches"):
+        gait_material.Config(end_resolution="low", num_switches=1)
+    with pytest.raises(ValueError, match="cycles"):
+        developmental.Config(steps=400)  # 2 cycles of 200: the 5-cycle median passes nothing
+    with pytest.raises(ValueError, match="population"):
+        developmental.Config(population=1)
+    for entry in SCHEMES.values():
+        config = entry.Config()
+        assert hash(config) == hash(entry.Config())  # hashable: a static jit argument
+        # Dynamic fields do not enter the compilation key.
+        changed = dataclasses.replace(config, **{n: 0.5 for n in config.DYNAMIC})
+        assert schemes.static_part(changed) == schemes.static_part(config)
+
+
+def test_paper_defaults():
+    gm, gmat, dev = gait_muscle.Config(), gait_material.Config(), developmental.Config()
+    assert (gm.switch_every, gm.generations_each, gm.steps) == (200, 2000, 8000)
+    assert gait_muscle.num_generations(gm) == 4000
+    assert (gmat.population, gmat.swap_every, gmat.resolution_every, gmat.steps) == (40, 10,
+                                                                                     30, 8000)
+    assert (dev.population, dev.generations, dev.steps, dev.iterations) == (20, 500, 4000, 20)
+    assert (dev.num_elites, dev.num_crossover) == (10, 4)  # 50 % elites, 40 % of 10 offspring
+
+
+# ------------------------------------------------------------------ tiny seeded runs
+GENERATIONS = 6
+RESUME_AT = 4
+TINY = {
+    "gait_muscle": gait_muscle.Config(population=8, generations_each=3, switch_every=2,
+                                      steps=150),
+    "gait_material": gait_material.Config(population=6, generations=GENERATIONS,
+                                          swap_every=2, steps=100, end_resolution="medlow",
+                                          num_switches=1, resolution_every=4),
+    "developmental": developmental.Config(population=8, generations=GENERATIONS,
+                                          iterations=4, iteration_schedule="linear",
+                                          iterations_start=2, max_tets=64, steps=250,
+                                          cycle_period=50),
+}
+MODULES = {"gait_muscle": gait_muscle, "gait_material": gait_material,
+           "developmental": developmental}
+
+
+def _host(tree):
+    return jax.tree.map(np.asarray, jax.device_get(tree))
+
+
+def _assert_tree_equal(a, b):
+    flat_a, tree_a = jax.tree.flatten(_host(a))
+    flat_b, tree_b = jax.tree.flatten(_host(b))
+    assert tree_a == tree_b
+    for x, y in zip(flat_a, flat_b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def _strip(metrics):
+    return {k: v for k, v in metrics.items() if k != "wall_seconds"}
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """Each scheme run once, lazily: metrics, host states and trace counts per generation."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            entry, config, traces = SCHEMES[name], TINY[name], MODULES[name].TRACES
+            state = entry.init(jax.random.key(0), config)
+            states, history, counts = [_host(state)], [], []
+            for _ in range(GENERATIONS):
+                state, metrics = entry.run_generation(state, config)
+                states.append(_host(state))
+                history.append(_host(_strip(metrics)))
+                counts.append(traces["count"])
+            cache[name] = {"states": states, "history": history, "traces": counts,
+                           "state": state}
+        return cache[name]
+
+    return get
+
+
+NAMES = sorted(SCHEMES)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_smoke_run_improves_on_generation_zero(runs, name):
+    history = runs(name)["history"]
+    first, last = history[0], history[-1]
+    gen0 = first["fitness"] if "fitness" in first else np.concatenate(
+        [first["gait_fitness"], first["material_fitness"]])
+    spread = np.std(gen0[np.isfinite(gen0)])
+    assert np.all(np.isfinite([m["best"] for m in history]))
+    assert last["best"] > first["best"] + spread, (name, [float(m["best"]) for m in history])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_second_generation_does_not_recompile(runs, name):
+    counts = runs(name)["traces"]
+    if name == "gait_material":
+        # Compiled once per mesh: for low at generation 0, for medlow at the switch (4).
+        assert counts[:4] == [counts[0]] * 4 and counts[4:] == [counts[0] + 1] * 2
+    else:
+        assert counts == [counts[0]] * GENERATIONS
+    # A config that differs only in dynamic fields reuses the compiled generation.
+    entry, config = SCHEMES[name], TINY[name]
+    changed = dataclasses.replace(config, **{n: 0.25 for n in config.DYNAMIC})
+    before = MODULES[name].TRACES["count"]
+    jax.block_until_ready(entry.make_generation(changed)(runs(name)["state"]))
+    assert MODULES[name].TRACES["count"] == before
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_same_seed_same_run_and_exact_resume(runs, name):
+    record, entry, config = runs(name), SCHEMES[name], TINY[name]
+    # Same seed: the same initial state and, bit for bit, the same first generations.
+    state = entry.init(jax.random.key(0), config)
+    _assert_tree_equal(state, record["states"][0])
+    for g in range(2):
+        state, metrics = entry.run_generation(state, config)
+        _assert_tree_equal(_strip(metrics), record["history"][g])
+    # Resume from a host copy (what a checkpoint holds) and end where the unbroken run ended.
+    saved = record["states"][RESUME_AT]
+    state = jax.tree.map(jnp.asarray, saved)
+    for g in range(RESUME_AT, GENERATIONS):
+        state, metrics = entry.run_generation(state, config)
+        _assert_tree_equal(_strip(metrics), record["history"][g])
+    _assert_tree_equal(state, record["states"][-1])
+
+
+def test_gait_muscle_see_saw_at_configured_generations(runs):
+    history = runs("gait_muscle")["history"]
+    # switch_every=2: gaits 0-1, attachments 2-3, gaits 4-5.
+    assert [int(m["evolving"]) for m in history] == [0, 0, 1, 1, 0, 0]
+    assert [bool(m["switched"]) for m in history] == [False, False, True, False, True, False]
+    initial = gait_muscle.body("low").initial
+    for g, m in enumerate(history):
+        # The attachments evolve against the best gait of the last gait generation...
+        expect_gait = history[1]["best_gait"] if g >= 2 else history[0]["ref_gait"]
+        np.testing.assert_array_equal(m["ref_gait"], expect_gait)
+        # ...and the gaits first against the hand-placed layout, then the best attachments.
+        expect_att = history[3]["best_attachment"] if g >= 4 else initial
+        np.testing.assert_array_equal(m["ref_attachment"], expect_att)
+    # Only the evolving population changes.
+    states = runs("gait_muscle")["states"]
+    np.testing.assert_array_equal(states[3].gaits, states[2].gaits)
+    assert not np.array_equal(states[3].attachments, states[2].attachments)
+    assert not np.array_equal(states[5].gaits, states[4].gaits)
+    surface = set(meshlib.surface_vertices(gait_muscle.body("low").mesh).tolist())
+    assert set(np.unique(states[-1].attachments).tolist()) <= surface
+
+
+def test_gait_material_swaps_and_switches_at_configured_generations(runs):
+    record = runs("gait_material")
+    history, states = record["history"], record["states"]
+    assert [bool(m["swapped"]) for m in history] == [False, False, True, False, True, False]
+    for g in range(GENERATIONS):
+        last_swap = 2 * (g // 2)
+        if last_swap == 0:
+            np.testing.assert_array_equal(history[g]["ref_material"],
+                                          history[0]["ref_material"])
+        else:
+            # Each population takes the other's best from the generation before the swap.
+            np.testing.assert_array_equal(history[g]["ref_gait"],
+                                          history[last_swap - 1]["best_gait"])
+            np.testing.assert_array_equal(history[g]["ref_material"],
+                                          history[last_swap - 1]["best_material"])
+    assert [int(m["stage"]) for m in history] == [0, 0, 0, 0, 1, 1]
+    low, medlow = gait_material.body("low"), gait_material.body("medlow")
+    assert [int(m["num_tets"]) for m in history] == [low.num_tets] * 4 + [medlow.num_tets] * 2
+    # At the switch the muscles move by position; the populations carry over unchanged.
+    pre = jax.tree.map(jnp.asarray, states[4])
+    post = gait_material.switch_resolution(pre, TINY["gait_material"])
+    np.testing.assert_array_equal(post.pairs, meshlib.muscles_to_mesh(states[4].pairs,
+                                                                      low, medlow))
+    np.testing.assert_array_equal(states[5].pairs, post.pairs)
+    for field in ("gaits", "materials", "gait_fitness", "ref_gait", "ref_material"):
+        np.testing.assert_array_equal(getattr(post, field), getattr(states[4], field))
+    lo, hi = gait_material.MATERIAL_LOWER, gait_material.MATERIAL_UPPER
+    assert np.all(states[-1].materials >= lo) and np.all(states[-1].materials <= hi)
+
+
+def test_developmental_iterations_and_elitism(runs):
+    record = runs("developmental")
+    history, states = record["history"], record["states"]
+    config = TINY["developmental"]
+    # Linear from 2 to 4 over 6 generations: 2 + 2 g // 5.
+    assert [int(m["iterations"]) for m in history] == [2, 2, 2, 3, 3, 4]
+    for g in range(GENERATIONS):
+        m, before, after = history[g], states[g], states[g + 1]
+        # 50 % elitism: the best by diversity-adjusted score survive unchanged, best first.
+        order = np.argsort(-m["scores"], kind="stable")[: config.num_elites]
+        np.testing.assert_array_equal(after.genomes[: config.num_elites],
+                                      before.genomes[order])
+        assert int(m["num_tets"].max()) <= config.max_tets
+
+
+def test_registry_best_is_printable(runs):
+    for name in NAMES:
+        out = SCHEMES[name].best(runs(name)["state"], TINY[name])
+        assert out["scheme"] == name and out["generation"] == GENERATIONS
+        # The best robot of the last evaluation, as the metrics reported it.
+        assert np.isclose(out["fitness"], runs(name)["history"][-1]["best"])
+        assert len(repr(out)) > 0
+
+
+# ------------------------------------------------------------------ slow scientific runs
+RESULTS = pathlib.Path(__file__).resolve().parents[1] / "RESULTS.md"
+
+
+def _write_result(title: str, lines: list[str]):
+    text = RESULTS.read_text() if RESULTS.exists() else "# Results\n"
+    marker = f"\n## {title}\n"
+    if marker in text:  # replace the section of an earlier run
+        head, _, rest = text.partition(marker)
+        tail = rest[rest.find("\n## ") :] if "\n## " in rest else ""
+        text = head + tail
+    RESULTS.write_text(text.rstrip("\n") + "\n" + marker + "\n".join(lines) + "\n")
+
+
+@pytest.mark.slow
+def test_gait_muscle_symmetry_of_evolved_attachments():
+    config = gait_muscle.Config(population=16, generations_each=20, switch_every=10,
+                                steps=400)
+    entry = SCHEMES["gait_muscle"]
+    state, history = entry.run(jax.random.key(1), config)
+    b = gait_muscle.body(config.resolution)
+    evolved = np.asarray(state.best_attachment)
+    evolved = evolved[evolved[:, 0] != evolved[:, 1]]
+    keys = jax.random.split(jax.random.key(2), 200)
+    surface = np.asarray(b.surface)
+    random_errors = []
+    for k in keys:
+        pairs = surface[np.asarray(jax.random.randint(k, (10, 2), 0, len(surface)))]
+        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+        random_errors.append(meshlib.mirror_pairs_error(b.mesh, pairs))
+    evolved_error = meshlib.mirror_pairs_error(b.mesh, evolved)
+    hand_error = meshlib.mirror_pairs_error(b.mesh, np.asarray(b.initial))
+    first_best = history[0]["best"]
+    best_fit = max(m["best"] for m in history)
+    _write_result("gait_muscle: bilateral symmetry of evolved attachments", [
+        f"config: population {config.population}, {2 * config.generations_each} generations "
+        f"(see-saw every {config.switch_every}), {config.steps} steps, low caterpillar, "
+        "seed 1.",
+        f"best fitness: generation 0 {first_best:.4f} m, run best {best_fit:.4f} m "
+        f"({best_fit / (config.steps * config.sim.dt):.3f} m/s for a 0.3 m body).",
+        f"mirror_pairs_error (0 = mirror-symmetric, / body width): evolved "
+        f"{evolved_error:.3f}; random layouts {np.mean(random_errors):.3f} +- "
+        f"{np.std(random_errors):.3f} (200 draws); hand-placed {hand_error:.3f}.",
+    ])
+    assert best_fit > first_best
+
+
+@pytest.mark.slow
+def test_gait_material_evolved_vs_best_guess_material():
+    config = gait_material.Config(population=12, generations=30, swap_every=10, steps=400)
+    entry = SCHEMES["gait_material"]
+    state, history = entry.run(jax.random.key(1), config)
+    mesh = gait_material.body("low")
+    gait = state.best_gait
+    guess = jnp.asarray(history[0]["ref_material"])  # Material.best_guess()
+    materials = jnp.stack([state.best_material, guess])
+    pairs = jnp.broadcast_to(state.pairs, (2,) + state.pairs.shape)
+    centroid, failed = schemes.simulate_gaits(mesh, pairs, jnp.stack([gait, gait]), materials,
+                                              config.steps, config.sim)
+    evolved_fit, guess_fit = (float(x) for x in
+                              jax.vmap(fitness.distance)(centroid, failed))
+    names = list(physics.MATERIAL_BOUNDS)
+    _write_result("gait_material: evolved vs best-guess material", [
+        f"config: population {config.population}, {config.generations} generations, swap "
+        f"every {config.swap_every}, {config.steps} steps, low caterpillar, seed 1.",
+        "evolved material: " + ", ".join(
+            f"{n} {v:.3f}" for n, v in zip(names, np.asarray(state.best_material),
+                                           strict=True)),
+        f"best gait with evolved material: {evolved_fit:.4f} m; with best-guess material: "
+        f"{guess_fit:.4f} m.",
+    ])
+    assert evolved_fit >= guess_fit
+
+
+@pytest.mark.slow
+def test_developmental_trajectory_fitness_is_the_max_over_stages():
+    base = dict(population=6, generations=2, iterations=4, max_tets=64, steps=250,
+                cycle_period=50)
+    final = developmental.Config(**base)
+    along = developmental.Config(**base, trajectory="max", trajectory_stages=4)
+    state = developmental.init(jax.random.key(3), along)
+    _, m_along = developmental.run_generation(state, along)
+    _, m_final = developmental.run_generation(state, final)
+    stage = np.asarray(m_along["stage_fitness"])
+    assert stage.shape == (6, 4)
+    np.testing.assert_array_equal(m_along["fitness"], stage.max(axis=1))
+    # The last stage is the fully grown body, which is what "final" evaluates. Not bit for
+    # bit: a batch of 24 compiles to other vector code than a batch of 6, and contact
+    # dynamics amplify the last-bit differences (0.1 % seen).
+    np.testing.assert_allclose(stage[:, -1], m_final["fitness"], rtol=1e-2, atol=1e-5)
+    assert int(m_along["evaluations"]) == 4 * int(m_final["evaluations"])
