@@ -183,11 +183,15 @@ class SimConfig:
 
     Attributes:
         dt: frame length, s (PhysX's 1/60).
-        substeps: small steps per frame (static).
+        substeps: small steps per frame (static). 8 by default: at 4, a muscle pulling one
+            light vertex of a coarse caterpillar can invert tets, and a body with inverted,
+            fighting tets vibrates and ratchets along the ground at impossible speeds, which
+            evolution finds and exploits; at 8 no tet inverts (measured on random layouts).
         gravity: m/s², along -z.
         density: kg/m³.
-        muscle_force: force of one firing muscle, N (default: a third of the weight of the
-            0.44 kg caterpillar: it crawls steadily; near its weight it hops chaotically).
+        muscle_force: force of one firing muscle, N (default 2.5, about 60 % of the weight of
+            the 0.44 kg caterpillar: enough to slide a proleg against friction; at 4 N random
+            layouts invert tets of the low-resolution body, at 8 N it hops chaotically).
         young_max: Young's modulus at stiffness 1, Pa.
         young_soft: modulus scale of the soft end of the stiffness mapping, Pa.
         poisson: Poisson's ratio for the bulk modulus of the volume constraints.
@@ -209,10 +213,10 @@ class SimConfig:
     """
 
     dt: float = 1.0 / 60.0
-    substeps: int = 4
+    substeps: int = 8
     gravity: float = 9.81
     density: float = 1000.0
-    muscle_force: float = 1.5
+    muscle_force: float = 2.5
     young_max: float = 2.8e5
     young_soft: float = 2.0e4
     poisson: float = 0.4
