@@ -1,0 +1,23 @@
+"""The face-encoding L-system: genomes, their text form and GA operators, and growth.
+
+`grow` is the jittable growth (vmap it over genomes), `grow_reference` the plain-Python
+reference it is tested against; see `softjax.lsystem.reference` for the semantics chosen
+where the spec leaves a choice open.
+"""
+
+from softjax.lsystem.genome import (  # noqa: F401
+    DIVIDE,
+    GROW,
+    RELABEL,
+    SEED,
+    TABLE2,
+    check_genome,
+    crossover,
+    edit_distance,
+    format,
+    mutate,
+    parse,
+    random_genome,
+)
+from softjax.lsystem.grow import Capacity, Grown, grow, trajectory  # noqa: F401
+from softjax.lsystem.reference import grow_reference  # noqa: F401
