@@ -189,7 +189,13 @@ def runs():
 NAMES = sorted(SCHEMES)
 
 
-@pytest.mark.parametrize("name", NAMES)
+# Each scheme's smoke run compiles a generation (1-4 min on 2 cores): only gait_muscle runs in
+# the default suite; the other two run with `-m slow`.
+SLOW_SCHEMES = [n if n == "gait_muscle" else pytest.param(n, marks=pytest.mark.slow)
+                for n in NAMES]
+
+
+@pytest.mark.parametrize("name", SLOW_SCHEMES)
 def test_smoke_run_improves_on_generation_zero(runs, name):
     history = runs(name)["history"]
     first, last = history[0], history[-1]
@@ -200,7 +206,7 @@ def test_smoke_run_improves_on_generation_zero(runs, name):
     assert last["best"] > first["best"] + spread, (name, [float(m["best"]) for m in history])
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", SLOW_SCHEMES)
 def test_second_generation_does_not_recompile(runs, name):
     counts = runs(name)["traces"]
     if name == "gait_material":
