@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import collections
 import importlib
+import os
+import tempfile
 
 import jax
 import jax.numpy as jnp
@@ -91,9 +93,12 @@ def assert_same(fast, slow):
     assert bool(fast.overflowed) == bool(slow.overflowed)
 
 
-def assert_valid(grown):
+def assert_valid(grown, passing_through=False):
     """A grown body is a valid TetMesh: positive volumes, one vertex per place, ties at edge
-    midpoints, on the ground, every real vertex used, faces wound outward."""
+    midpoints, on the ground, every real vertex used, faces wound outward.
+
+    `passing_through`: the body grew into itself, so a vertex may lie at the midpoint of an
+    edge of another part; such a vertex (sharing no tet with either end) need not be tied."""
     r = _real(grown)
     x, tets = r["vertices"], r["tets"]
     M.validate(grown.mesh)
@@ -105,8 +110,14 @@ def assert_valid(grown):
     h, a, b = r["ties"].T
     np.testing.assert_allclose(x[h], (x[a] + x[b]) / 2, atol=1e-6)
     # The tied segments are the live edges and, recursively, the halves of tied segments;
-    # each of those with a vertex at its midpoint is tied, once.
+    # each of those with a vertex at its midpoint is tied, once (with `passing_through`, unless
+    # that vertex shares no tet with either end: another part of the body passes through the
+    # point, and no tie glues the parts).
     tie_of = {(int(p), int(q)): int(m) for m, p, q in r["ties"].tolist()}
+    near = collections.defaultdict(set)
+    for t in tets.tolist():
+        for v in t:
+            near[v].update(t)
     assert len(tie_of) == len(r["ties"]) and all(p < q for p, q in tie_of)
     segments, todo = set(), [tuple(e) for e in r["edges"].tolist()]
     while todo:
@@ -115,7 +126,8 @@ def assert_valid(grown):
             continue
         segments.add((p, q))
         gap = np.linalg.norm(x - (x[p] + x[q]) / 2, axis=1)
-        at_middle = np.flatnonzero(gap < 1e-6)
+        at_middle = [m for m in np.flatnonzero(gap < 1e-6)
+                     if not passing_through or near[m] & {p, q}]
         assert len(at_middle) <= 1
         assert ((p, q) in tie_of) == (len(at_middle) == 1), (p, q)
         if len(at_middle):
@@ -193,6 +205,32 @@ def test_grown_table2_is_a_valid_mesh_and_prints(tmp_path):
     assert_valid(grown)
     assert_closed(grown)
     assert_prints(grown, tmp_path / "table2.stl")
+
+
+# A random genome (key 0, member 50) whose body grows into itself: at its 6th iteration a
+# divide's midpoint lands on the midpoint of another part's edge. Merging the two (as before
+# 2026-12-16) left that vertex tied to one edge only, so the other edge's neighbour had a
+# crack there; now the divide is blocked, as a grow whose apex lands on a vertex is.
+SELF_TOUCHING = """A -> grow {DCE}
+B -> divide [CGBG]
+C -> relabel (F)
+D -> grow {FFE}
+E -> relabel (D)
+F -> relabel (D)
+G -> grow {EBE}"""
+
+
+def test_a_body_that_grows_into_itself_stays_closed_and_prints(tmp_path):
+    capacity = lsystem.Capacity(512)
+    genome = lsystem.parse(SELF_TOUCHING)
+    slow = lsystem.grow_reference(genome, 6, capacity)
+    fast = grow(genome, 6, capacity)
+    assert_same(fast, slow)
+    assert int(np.asarray(fast.mesh.tet_mask).sum()) == 482  # 488 if the divide merged
+    assert not bool(fast.overflowed)
+    assert_valid(fast, passing_through=True)
+    assert_closed(fast)
+    assert_prints(fast, tmp_path / "self_touching.stl")
 
 
 def test_topology_matches_the_host_derivation():
@@ -414,8 +452,10 @@ def test_random_genomes_jit_equals_reference(examples):
         except AssertionError as error:
             text = lsystem.format(genome)
             raise AssertionError(f"member {i}, {n} iterations:\n{text}") from error
-    for i in range(0, BATCH, 16):  # a few of them checked for validity in full
+    for i in range(0, BATCH, 16):  # a few of them checked for validity in full, and printed
         assert_valid(_one(grown, i))
+        with tempfile.TemporaryDirectory() as folder:
+            assert_prints(_one(grown, i), os.path.join(folder, "member.stl"))
 
 
 def test_a_population_grown_in_one_call_equals_one_by_one():

@@ -546,8 +546,14 @@ def _step(c, cap: Capacity, space: _Space, layout: _Layout, min_edge):
     exposed4 = _exposed(info4)
     num_exp = jnp.sum(exposed4, dtype=i32)
     fits_d = (nt + 7 <= num_tets) & (nv + num_new <= num_verts) & (ne + 3 * num_exp <= num_faces)
-    apply_d = valid_d & fits_d & (shortest >= min_edge)
-    blocked_d = valid_d & fits_d & (shortest < min_edge)
+    # A midpoint may reuse only the recorded midpoint of the same edge (a neighbour's hanging
+    # node); landing on any other vertex (another edge's midpoint, an apex: parts of the body
+    # that grew into each other) blocks the divide, as an apex on a vertex blocks a grow.
+    ends = jnp.sort(parent[jnp.asarray(TET_EDGES)], axis=1)  # [6, 2]
+    recorded = _rows(heap, layout.parents + 2 * jnp.maximum(found, 0), 2)  # [6, 2]
+    foreign = jnp.any((found >= 0) & jnp.any(recorded != ends, axis=1))
+    apply_d = valid_d & fits_d & (shortest >= min_edge) & ~foreign
+    blocked_d = valid_d & fits_d & ((shortest < min_edge) | foreign)
 
     # New vertices (apexes, or the midpoints not found, in edge order) and their hash rows.
     mid_ids = jnp.where(is_new, nv + jnp.cumsum(is_new) - 1, found)
@@ -558,7 +564,6 @@ def _step(c, cap: Capacity, space: _Space, layout: _Layout, min_edge):
     table_at, table_values = _insert(heap, layout, points, jnp.maximum(new_ids, 0), new_ids >= 0,
                                      window, space)
     # A divide records each midpoint's parent edge (new or reused), for the ties.
-    ends = jnp.sort(parent[jnp.asarray(TET_EDGES)], axis=1)  # [6, 2]
     parents_at = jnp.where(apply_d, layout.parents + 2 * mid_ids[:, None] + jnp.arange(2), junk)
 
     # Tets: a divide's first child takes the parent's row, the others are appended; grown

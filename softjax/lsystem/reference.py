@@ -16,12 +16,16 @@ choice open, the choice is made here, in one place:
   or exposed faces) is skipped and marks `overflowed`; its face keeps its label and is
   re-enqueued, so every exposed face stays in the queue.
 - **Coincident vertices.** A new vertex is never put where one already is (within
-  `MERGE_TOLERANCE` of the seed edge). A midpoint reuses the vertex at its place, whichever
-  tet made it (this is how a neighbour's hanging node is found). A grow whose apex would land
-  on an existing vertex is *blocked*: nothing is built, the face keeps its label and is
-  re-enqueued; this is not an overflow. We do not merge, because a merged apex would make the
-  new tet's faces coincide with existing faces and the mesh stop being a simple complex.
-  Capacity is checked first: a grow that neither fits nor could be placed counts as skipped.
+  `MERGE_TOLERANCE` of the seed edge). A midpoint reuses the vertex at its place when that
+  vertex is the recorded midpoint of the same edge (this is how a neighbour's hanging node is
+  found). A grow whose apex would land on an existing vertex is *blocked*: nothing is built,
+  the face keeps its label and is re-enqueued; this is not an overflow. So is a divide whose
+  midpoint would land on any other vertex (an apex, or the midpoint of another edge: parts of
+  a body that grew into each other). We do not merge, because a merged apex would make the
+  new tet's faces coincide with existing faces and the mesh stop being a simple complex, and
+  a merged midpoint would sit on two edges but could be tied to one (the other edge's
+  neighbour would then have a crack there). Capacity is checked first: an application that
+  neither fits nor could be placed counts as skipped.
 - **Octahedron diagonal.** The inner octahedron of a divide is cut along its shortest
   diagonal; diagonals within `DIAGONAL_TIE` (relative) of the shortest count as equal and the
   first in the order (m01, m23), (m02, m13), (m03, m12) wins (`mij` the midpoint of the
@@ -266,6 +270,10 @@ class _Growth:
         shortest = min(min(math.dist(points[i], points[j]) for i, j in edges) / 2, min(lengths))
         if shortest < self.min_edge:
             self.enqueue(face)  # blocked: the children would be too small
+            return
+        if any(v is not None and self.parents.get(v) != tuple(sorted((parent[i], parent[j])))
+               for (i, j), v in m.items()):
+            self.enqueue(face)  # blocked: a midpoint lands on a vertex of another edge
             return
         for i, j in edges:
             if m[i, j] is None:

@@ -18,10 +18,11 @@ import trimesh
 from softjax.mesh.shapes import _clean, _voxelise
 from softjax.mesh.tetmesh import TetMesh, exposed_faces
 
-# Relative tolerances of the geometric tests on rest positions (float32 inputs).
-_PLANE_TOL = 1e-4     # distance from a plane, in units of the face's longest edge
-_INSIDE_TOL = 1e-6    # barycentric slack of a point-in-triangle test
-_AREA_TOL = 1e-9      # a triangle this small relative to its face is degenerate
+# A triangle whose area is below this fraction of its face's is degenerate. Rest positions
+# are float32 (relative rounding 6e-8, so areas of collinear points come out near 1e-7 of
+# the face's, not 0): the threshold sits above that noise and far below any real ear (a
+# hanging node 20 levels deep makes ears of 2^-20 = 1e-6 of the face).
+_AREA_TOL = 1e-6
 _MAX_TIE_DEPTH = 64
 
 
@@ -38,45 +39,58 @@ def _real(mesh: TetMesh):
     return vertices, tets, ties
 
 
+def _oriented(tri) -> tuple[int, int, int]:
+    """A triangle as a key that keeps its winding: rotated so its smallest index comes first."""
+    k = min(range(3), key=lambda i: tri[i])
+    return (tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3])
+
+
 def _covered(faces: np.ndarray, vertices: np.ndarray, ties: np.ndarray) -> np.ndarray:
     """Which candidate faces are interior although they belong to a single tet.
 
-    A face of an undivided tet and the sub-faces of its divided neighbour lie in one plane
-    with opposite normals and all belong to one tet each. A face is covered when its
-    centroid lies on a face of opposite orientation: the parent's centroid lies on the
-    central sub-face (at any depth of subdivision), a sub-face's centroid on its parent.
-    Only faces that touch a hanging node or a tied edge can take part.
+    A face `(a, b, c)` of an undivided tet whose neighbour across it was divided meets, on
+    the other side, the neighbour's four sub-faces `(a, mab, mca)`, `(b, mbc, mab)`,
+    `(c, mca, mbc)`, `(mab, mbc, mca)` wound the other way, where `mab` is the hanging node
+    tied to edge `(a, b)`; any of those may itself be divided again. Both the coarse face and
+    every sub-face that tiles its other side are interior. The test is topological (through
+    the ties only), so it holds however the body's parts touch or overlap in space; a
+    geometric test (a centroid on a coplanar face) is fooled by unrelated coplanar faces.
+    `vertices` is unused and kept for the signature.
     """
+    del vertices
     covered = np.zeros(len(faces), dtype=bool)
     if len(ties) == 0 or len(faces) == 0:
         return covered
-    hanging = np.zeros(len(vertices), dtype=bool)
-    hanging[ties[:, 0]] = True
-    tied = {tuple(sorted(e)) for e in ties[:, 1:].tolist()}
-    edges = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]], axis=-1)
-    on_tied_edge = np.array([any((int(a), int(b)) in tied for a, b in row) for row in edges])
-    candidates = np.flatnonzero(hanging[faces].any(axis=1) | on_tied_edge)
-    if len(candidates) < 2:
-        return covered
-    p = vertices[faces[candidates]]  # (R, 3, 3)
-    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    unit = normal / np.linalg.norm(normal, axis=1, keepdims=True)
-    centroid = p.mean(axis=1)
-    size = np.linalg.norm(p - np.roll(p, 1, axis=1), axis=-1).max(axis=1)
-    chunk = max(1, 1_000_000 // len(candidates))  # bounds the (chunk, R, 3) temporaries
-    for start in range(0, len(candidates), chunk):
-        rows = slice(start, start + chunk)
-        c = centroid[rows, None, :]  # (r, 1, 3) against all (1, R, 3)
-        opposite = np.einsum("id,jd->ij", unit[rows], unit) < -0.999
-        offset = np.abs(np.einsum("ijd,jd->ij", c - p[None, :, 0], unit))
-        in_plane = offset < _PLANE_TOL * size[None, :]
-        # Barycentric coordinates of the centroid in each face: sub-area over area.
-        inside = np.ones_like(opposite)
-        for k in range(3):
-            a, b = p[None, :, (k + 1) % 3], p[None, :, (k + 2) % 3]
-            sub = np.einsum("ijd,jd->ij", np.cross(b - a, c - a), normal)
-            inside &= sub >= -_INSIDE_TOL * np.sum(normal * normal, axis=1)[None, :]
-        covered[candidates[rows]] = np.any(opposite & in_plane & inside, axis=1)
+    index = {_oriented(f): i for i, f in enumerate(faces.tolist())}
+    tie_of = {(min(a, b), max(a, b)): h for h, a, b in ties.tolist()}
+    mid = lambda p, q: tie_of.get((min(p, q), max(p, q)))
+
+    def tiling(tri, depth=0):
+        """The faces that tile the far side of triangle `tri` (wound as the near side), or
+        None when its far side is not tiled by exposed faces."""
+        far = index.get(_oriented(tri[::-1]))
+        if far is not None:
+            return [far]
+        p, q, r = tri
+        m = (mid(p, q), mid(q, r), mid(r, p))
+        if None in m or depth > _MAX_TIE_DEPTH:
+            return None
+        mpq, mqr, mrp = m
+        out = []
+        for child in ((p, mpq, mrp), (q, mqr, mpq), (r, mrp, mqr), (mpq, mqr, mrp)):
+            sub = tiling(child, depth + 1)
+            if sub is None:
+                return None
+            out += sub
+        return out
+
+    for i, f in enumerate(faces.tolist()):
+        if covered[i] or None in (mid(f[0], f[1]), mid(f[1], f[2]), mid(f[2], f[0])):
+            continue
+        sub = tiling(tuple(f))
+        if sub is not None:
+            covered[i] = True
+            covered[sub] = True
     return covered
 
 
