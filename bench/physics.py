@@ -59,7 +59,8 @@ def standard_scene(size: str, substeps: int):
     return mesh, config, nz * 0.1
 
 
-def run_case(size: str, population: int, frames: int, repeats: int, substeps: int) -> dict:
+def run_case(size: str, population: int, frames: int, repeats: int, substeps: int,
+             batch_size: int | None = None) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
@@ -70,7 +71,8 @@ def run_case(size: str, population: int, frames: int, repeats: int, substeps: in
     material = physics.Material(full(1.0), full(1.0), full(0.5), full(0.5))
 
     def rollout(material):
-        r = physics.simulate_population(mesh, material, frames, config=config)
+        r = physics.simulate_population(mesh, material, frames, config=config,
+                                        batch_size=batch_size)
         return r.centroid[:, -1], r.positions[0], r.failed
 
     compile_s, run_s, (_, positions, failed) = time_jitted(rollout, material, repeats=repeats)
@@ -80,6 +82,7 @@ def run_case(size: str, population: int, frames: int, repeats: int, substeps: in
     return {
         "size": size,
         "population": population,
+        "batch": physics.population_batch(mesh, population) if batch_size is None else batch_size,
         "tets": num_tets,
         "frames": frames,
         "substeps": substeps,
@@ -152,11 +155,13 @@ def main(argv=None) -> None:
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--substeps", type=int, default=4)
+    parser.add_argument("--batch-size", type=int, default=None,
+                        help="bodies simulated at once (default: physics.population_batch)")
     parser.add_argument("--output", default="BENCHMARKS.md")
     args = parser.parse_args(argv)
     if args.case:
         print(json.dumps(run_case(args.case, args.population, args.frames, args.repeats,
-                                  args.substeps)))
+                                  args.substeps, args.batch_size)))
         return
     rows = []
     for size in SIZES:

@@ -882,6 +882,7 @@ def simulate_population(
     initial_velocity=None,
     record_every: int | None = None,
     num_bodies: int | None = None,
+    batch_size: int | None = None,
 ) -> Rollout:
     """Simulate a population of bodies that share one mesh, the population innermost.
 
@@ -895,6 +896,8 @@ def simulate_population(
         num_steps: frames to simulate (static).
         muscles: optional `Muscles` with leaves `[P, M]`, pairs `[P, M, 2]` (or unbatched).
         stiffness_cycle, config, initial_velocity, record_every: as in `simulate`.
+        batch_size: bodies simulated at once (static); None picks `population_batch`, which
+            keeps a batch's state within the L2 cache. The numbers do not depend on it.
 
     Returns:
         A `Rollout` whose fields have a leading axis `P`.
@@ -913,9 +916,78 @@ def simulate_population(
         num_bodies = sizes[0]
     if muscles is not None:
         _check_muscles(muscles, mesh, batched=muscles.pairs.ndim == 3)
-    model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity,
-                        num_bodies=num_bodies)
-    return _rollout(model, state, num_steps, record_every)
+    if batch_size is None:
+        batch_size = population_batch(mesh, num_bodies, mesh.vertices.dtype)
+    elif not isinstance(batch_size, int | np.integer) or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive int or None (automatic), got "
+                         f"{batch_size!r}")
+
+    def run(count, material, muscles, initial_velocity):
+        model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity,
+                            num_bodies=count)
+        return _rollout(model, state, num_steps, record_every)
+
+    if batch_size >= num_bodies:
+        return run(num_bodies, material, muscles, initial_velocity)
+    return _in_batches(run, (material, muscles, initial_velocity), _batched_leaves(
+        material, muscles, initial_velocity, num_bodies, mesh.vertices.shape[0]),
+        num_bodies, int(batch_size))
+
+
+# Where the arrays one substep reads and writes (x, v and x before the substep, 3 x V x 3 x P
+# floats) outgrow a core's L2 cache (2 MiB here), throughput per tet falls, by 1.5-2x at 4x
+# the cache (bench/scaling.py, BENCHMARKS.md '## Scaling'). Larger populations run in batches
+# whose state stays under this budget, one after another.
+BATCH_STATE_BYTES = 1 << 20
+
+
+def population_batch(mesh: TetMesh, num_bodies: int, dtype=jnp.float32) -> int:
+    """How many bodies of `mesh` `simulate_population` simulates at once: all of them while
+    their state fits `BATCH_STATE_BYTES`, else equal batches (a multiple of 8 bodies, the
+    CPU's vector width in floats) that do."""
+    per_body = 3 * mesh.vertices.shape[0] * 3 * jnp.dtype(dtype).itemsize
+    largest = max(8, BATCH_STATE_BYTES // per_body // 8 * 8)
+    if num_bodies <= largest:
+        return num_bodies
+    ceil = lambda a, b: -(-a // b)
+    return ceil(ceil(num_bodies, ceil(num_bodies, largest)), 8) * 8
+
+
+def _batched_leaves(material, muscles, initial_velocity, num_bodies: int, num_vertices: int):
+    """Which leaves of `(material, muscles, initial_velocity)` carry the population axis (the
+    same reading of shapes as `init`)."""
+    mat = Material(*(jnp.ndim(getattr(material, n)) == 1 for n in MATERIAL_BOUNDS))
+    mus = None if muscles is None else jax.tree.map(lambda _: muscles.pairs.ndim == 3, muscles)
+    iv = None
+    if initial_velocity is not None:
+        shape = jnp.shape(initial_velocity)
+        iv = len(shape) == 3 or (len(shape) == 2 and shape != (num_vertices, 3))
+    return mat, mus, iv
+
+
+def _in_batches(run, inputs, batched, num_bodies: int, batch: int) -> Rollout:
+    """`run(batch, *inputs)` over the population in batches of `batch` bodies, one after another
+    (`lax.map`): the population is padded with copies of body 0 to whole batches, and the
+    padding is cut from the results."""
+    num = -(-num_bodies // batch)
+    index = jnp.concatenate([jnp.arange(num_bodies),
+                             jnp.zeros(num * batch - num_bodies, jnp.int32)])
+
+    def split(leaf, is_batched):
+        if not is_batched:
+            return None
+        return jnp.asarray(leaf)[index].reshape((num, batch) + jnp.shape(leaf)[1:])
+
+    parts = jax.tree.map(split, inputs, batched)
+    shared = jax.tree.map(lambda leaf, b: None if b else leaf, inputs, batched)
+
+    def one(part):
+        merged = jax.tree.map(lambda s, q, b: q if b else s, shared, part, batched,
+                              is_leaf=lambda a: a is None)
+        return run(batch, *merged)
+
+    out = jax.lax.map(one, parts)
+    return jax.tree.map(lambda a: a.reshape((num * batch,) + a.shape[2:])[:num_bodies], out)
 
 
 def simulate(

@@ -212,6 +212,45 @@ def test_vmap_equals_separate_calls_and_population_path():
     assert float(jnp.abs(population.positions[0] - population.positions[3]).max()) > 1e-3
 
 
+def test_population_in_batches_equals_one_batch():
+    """A population run in batches (padded with copies of body 0 to whole batches) gives each
+    body what one batch of all of them gives: per-body materials, muscles and initial
+    velocities, and a shared one, with 11 bodies in batches of 4."""
+    mesh = block(2, 2, 2, lift=0.05)
+    n = 11
+    values = jnp.linspace(0.0, 1.0, n)
+    mats = physics.Material(volume_stiffness=0.3 + 0.7 * values, stretching_stiffness=1.0,
+                            friction=1.0 - 0.5 * values, damping=values)
+    top = int(np.argmax(np.asarray(mesh.vertices)[:, 2]))
+    each = [physics.Muscles.create([[0, top]], period=20 + 4 * i, phase=0, duty=0.5)
+            for i in range(n)]
+    muscles = jax.tree.map(lambda *a: jnp.stack(a), *each)
+    v0 = jnp.zeros((n, 3)).at[:, 0].set(values)
+    run = jax.jit(lambda b: physics.simulate_population(
+        mesh, mats, 40, muscles=muscles, initial_velocity=v0, record_every=10,
+        config=physics.SimConfig(muscle_force=3.0), batch_size=b), static_argnums=0)
+    whole, batched = run(n), run(4)
+    for name in ("centroid", "positions", "velocities", "frames"):
+        a, b = getattr(whole, name), getattr(batched, name)
+        assert a.shape == b.shape and a.shape[0] == n
+        np.testing.assert_allclose(b, a, atol=2e-5 if name != "velocities" else 2e-3)
+    np.testing.assert_array_equal(batched.failed, whole.failed)
+    # the bodies differ, so a mix-up of batches would show
+    assert float(jnp.abs(whole.centroid[0, -1] - whole.centroid[-1, -1]).max()) > 1e-2
+
+
+def test_automatic_batches_keep_the_state_within_budget():
+    mesh = block(16, 4, 4)
+    per_body = 3 * mesh.vertices.shape[0] * 3 * 4
+    assert physics.population_batch(mesh, 40) == 40  # the standard scene runs as one batch
+    for n in (160, 640, 1000):
+        b = physics.population_batch(mesh, n)
+        assert b % 8 == 0 and b * per_body <= physics.BATCH_STATE_BYTES
+        assert -(-n // b) * b - n < 8 * -(-n // b)  # padding below 8 bodies per batch
+    with pytest.raises(ValueError, match="batch_size must be a positive int"):
+        physics.simulate_population(mesh, physics.Material(), 1, num_bodies=2, batch_size=0)
+
+
 def test_same_inputs_give_bitwise_equal_results():
     mesh = block(2, 2, 2, lift=0.05)
     a = sim(mesh, physics.Material(), 30)
