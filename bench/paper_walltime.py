@@ -1,0 +1,114 @@
+"""Wall time of the paper's Gait-Material setting, against its hours; writes BENCHMARKS.md.
+
+The paper (section 4.1, Table 1): population 40, 100 generations of each population, 8000
+steps an evaluation; "a typical run took 24 hours" on a 2.66 GHz Core i7 (Table 1: 34 and 42
+hours for the static low mesh, 24 and 48 for runs ending on med). Here `coevo.gait_material` with `Config(population=40,
+steps=...)`: a generation evaluates both populations, 2 x 40 rollouts, in one batch, so 100
+generations are the paper's 100 of each.
+
+For each mesh the bench runs a few generations, times each one (the first includes the
+compilation, reported apart) and extrapolates the median of the others to 100 generations.
+At `--steps` below 8000 (the med mesh by default, to keep the bench to minutes) the time is
+also scaled by 8000 / steps: a rollout's cost is linear in its steps (a `lax.scan` over frames;
+the low mesh is measured at both horizons in one run to check it).
+
+    python -m bench.paper_walltime                         # low at 8000 and 800 steps, med at 800
+    python -m bench.paper_walltime --cases low:8000 med:8000 --generations 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from datetime import date
+
+import numpy as np
+
+from bench.physics import machine, versions, write_section
+
+PAPER_STEPS = 8000
+PAPER_GENERATIONS = 100
+# The paper's hours for runs ending on each mesh (Table 1; "typical": 24 h).
+PAPER_HOURS = {"low": (34, 42), "med": (24, 48)}
+
+
+def run(resolution: str, steps: int, generations: int, seed: int = 0) -> dict:
+    import jax
+
+    from softjax import mesh as meshlib
+    from softjax.coevo import gait_material
+
+    config = gait_material.Config(population=40, generations=generations, steps=steps,
+                                  end_resolution=resolution)
+    state = gait_material.init(jax.random.key(seed), config)
+    walls = []
+    for _ in range(generations):
+        t0 = time.perf_counter()
+        state, metrics = gait_material.run_generation(state, config)
+        jax.block_until_ready(state)
+        walls.append(time.perf_counter() - t0)
+    per_generation = float(np.median(walls[1:]))
+    scale = PAPER_STEPS / steps
+    hours = per_generation * scale * PAPER_GENERATIONS / 3600
+    return {"resolution": resolution, "tets": int(meshlib.caterpillar(resolution).num_tets),
+            "steps": steps, "generations": generations, "first_s": walls[0],
+            "generation_s": per_generation, "spread": (min(walls[1:]), max(walls[1:])),
+            "hours": hours, "best": float(metrics["best"]), "load": os.getloadavg()[0]}
+
+
+def table(rows) -> str:
+    lines = ["| mesh | tets | steps measured | generations run | first generation s (compile "
+             "included) | generation s (median of the rest) | 100 generations at 8000 steps "
+             "| paper (Table 1) | speed-up |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        paper = PAPER_HOURS.get(r["resolution"])
+        ratio = f"{paper[0] / r['hours']:.0f}-{paper[1] / r['hours']:.0f}x" if paper else "-"
+        paper = f"{paper[0]}-{paper[1]} h" if paper else "-"
+        lo, hi = r["spread"]
+        scaled = "" if r["steps"] == PAPER_STEPS else f" (x {PAPER_STEPS // r['steps']} steps)"
+        lines.append(
+            f"| {r['resolution']} | {r['tets']} | {r['steps']} | {r['generations']} "
+            f"| {r['first_s']:.1f} | {r['generation_s']:.2f} ({lo:.2f}-{hi:.2f}) "
+            f"| {r['hours'] * 60:.1f} min{scaled} | {paper} | {ratio} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--cases", nargs="+", default=["low:8000", "low:800", "med:800"],
+                        help="mesh:steps")
+    parser.add_argument("--generations", type=int, default=5)
+    parser.add_argument("--output", default="BENCHMARKS.md")
+    args = parser.parse_args(argv)
+    load0 = os.getloadavg()
+    rows = []
+    for case in args.cases:
+        resolution, steps = case.split(":")
+        rows.append(run(resolution, int(steps), args.generations))
+        print(table(rows).splitlines()[-1], flush=True)
+    load1 = os.getloadavg()
+    check = ""
+    low = {r["steps"]: r for r in rows if r["resolution"] == "low"}
+    if PAPER_STEPS in low and len(low) > 1:
+        short = min(low)
+        ratio = low[PAPER_STEPS]["generation_s"] / low[short]["generation_s"]
+        check = (f" Linearity in steps, low mesh: a generation at {PAPER_STEPS} steps took "
+                 f"{ratio:.2f}x one at {short} ({PAPER_STEPS / short:.0f}x the steps).")
+    body = (
+        f"Measured {date.today().isoformat()} on {machine()} ({versions()}), "
+        f"`python -m bench.paper_walltime --cases {' '.join(args.cases)} --generations "
+        f"{args.generations}`; load average (1 / 5 / 15 min) {load0[0]:.2f} / {load0[1]:.2f} / "
+        f"{load0[2]:.2f} before and {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. "
+        "The paper's Gait-Material setting: population 40, 2 x 40 rollouts a generation "
+        "(gaits and materials), default `SimConfig` (8 substeps a frame of 1/60 s, "
+        "Gauss-Seidel, float32), extrapolated to 100 generations of 8000 steps (module "
+        "docstring); the paper's hours are for the same setting on PhysX and a 2.66 GHz "
+        f"Core i7.{check}\n\n{table(rows)}\n"
+    )
+    write_section(args.output, "Paper Gait-Material wall time", body)
+    print(f"wrote {args.output}")
+
+
+if __name__ == "__main__":
+    main()
