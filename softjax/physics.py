@@ -185,9 +185,13 @@ class SimConfig:
     Attributes:
         dt: frame length, s (PhysX's 1/60).
         substeps: small steps per frame (static). 8 by default: at 4, a muscle pulling one
-            light vertex of a coarse caterpillar can invert tets, and a body with inverted,
-            fighting tets vibrates and ratchets along the ground at impossible speeds, which
-            evolution finds and exploits; at 8 no tet inverts (measured on random layouts).
+            light vertex of a coarse caterpillar inverts tets more often, and a body with
+            inverted, fighting tets vibrates and ratchets along the ground at impossible
+            speeds, which evolution finds and exploits. 8 does not end it: 50 of 64 random
+            10-muscle layouts on the low caterpillar still invert a tet within 400 steps (2 of
+            64 at 1 N, 3 of 64 at 16 substeps), and their distances at 8 and 32 substeps
+            correlate only at 0.45 (0.72 at 16; measured 2026-12-16). See
+            `fail_on_inversion`.
         gravity: m/s², along -z.
         density: kg/m³.
         muscle_force: force of one firing muscle, N (default 2.5, about 60 % of the weight of
@@ -215,6 +219,17 @@ class SimConfig:
             `jit` by `mesh.colouring.with_colouring`, which can overflow on bodies with a
             vertex in very many tets); with complete tables it equals "gauss_seidel" at
             the cost of an extra Jacobi pass (static).
+        fail_on_inversion: a body with a real tet turned inside out (negative volume) at the
+            end of a frame has failed: it is frozen and flagged like a non-finite one
+            (static). A muscle that crushes a coarse body can invert tets; the inverted
+            tets' constraints then push the wrong way and feed energy in, and the body can
+            launch itself along the ground (0.7 m in under a second, measured on an evolved
+            gait-muscle robot) faster than any gait: evolution found and exploited that.
+            Off by default for now: at 8 substeps and 2.5 N, 50 of 64 random gait-muscle
+            robots invert a tet within 400 steps, and 12 of 32 random 8-iteration grown
+            bodies invert one sliver mildly (-1 % to -60 % of its volume) under the
+            stiffness cycle (measured 2026-12-16), so turning it on changes what every
+            scheme can evolve; see RESULTS.md. The paper's PhysX did not report inversions.
     """
 
     dt: float = 1.0 / 60.0
@@ -234,6 +249,7 @@ class SimConfig:
     solver: str = "auto"
     edge_stiffness_scale: float = 0.2
     symmetric: bool = False
+    fail_on_inversion: bool = False
 
     def __post_init__(self):
         if not isinstance(self.substeps, int | np.integer) or self.substeps < 1:
@@ -249,7 +265,8 @@ class SimConfig:
 
 
 SOLVERS = ("auto", "gauss_seidel", "jacobi", "hybrid")
-_STATIC_CONFIG = ("substeps", "ground", "smooth_wave", "solver", "symmetric")
+_STATIC_CONFIG = ("substeps", "ground", "smooth_wave", "solver", "symmetric",
+                  "fail_on_inversion")
 jax.tree_util.register_dataclass(
     SimConfig,
     data_fields=[f.name for f in dataclasses.fields(SimConfig) if f.name not in _STATIC_CONFIG],
@@ -681,6 +698,13 @@ def _leftovers(model: Model):
             tets, _rows_at_vertex(mesh.tets, tets.astype(dtype), num_v))
 
 
+def _inverted(model: Model, x):
+    """Which real tets are turned inside out, `bool[T, P]`."""
+    p = x[model.mesh.tets]  # [T, 4, 3, P]
+    d1, d2, d3 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    return (jnp.sum(d1 * _cross(d2, d3), 1) < 0) & model.mesh.tet_mask[:, None]
+
+
 def step(model: Model, state: SimState) -> SimState:
     """Advance one frame of `config.dt` (`config.substeps` substeps). Pure and jittable."""
     cfg, mat = model.config, model.material
@@ -738,9 +762,13 @@ def step(model: Model, state: SimState) -> SimState:
     good = jnp.isfinite(x) & jnp.isfinite(v) & (jnp.abs(x) < 1e3)  # [V, 3, P]
     if model.segments == 1:
         ok = jnp.all(good, (0, 1)) & ~state.failed  # [P]
+        if cfg.fail_on_inversion:
+            ok = ok & ~jnp.any(_inverted(model, x), 0)
         keep = ok
     else:  # per body of a disjoint mesh (P = 1): [segments]
         ok = jnp.all(good.reshape(model.segments, -1), 1) & ~state.failed
+        if cfg.fail_on_inversion:
+            ok = ok & ~jnp.any(_inverted(model, x).reshape(model.segments, -1), 1)
         keep = jnp.repeat(ok, x.shape[0] // model.segments)[:, None, None]
     # A failed body is frozen at its last good state so it never poisons later arithmetic.
     x = jnp.where(keep, x, state.positions)

@@ -251,6 +251,33 @@ def test_automatic_batches_keep_the_state_within_budget():
         physics.simulate_population(mesh, physics.Material(), 1, num_bodies=2, batch_size=0)
 
 
+def test_inverted_tet_fails_its_body_only_when_asked():
+    """A vertex kicked through the opposite face at 20 m/s turns a tet inside out for a
+    while. By default that passes (the body recovers); with `fail_on_inversion` the body is
+    flagged at the first frame with an inverted tet and frozen at its last good state,
+    while an unkicked body in the same batch carries on."""
+    mesh = box(2, 1, 1, cell=0.1)
+    x = np.asarray(mesh.vertices)
+    tets = np.asarray(mesh.tets)
+    top = int(np.argmin(np.abs(x - [0.1, 0.0, 0.1]).sum(1)))
+    kick = np.zeros((2,) + x.shape, np.float32)
+    kick[0, top] = [0.0, 0.0, -20.0]
+    soft = physics.Material(0.1, 0.3, 0.5, 0.0)
+    min_volume = lambda frames: min(np.linalg.det(f[tets][:, 1:] - f[tets][:, :1]).min()
+                                    for f in np.asarray(frames))
+
+    def run(flag):
+        cfg = physics.SimConfig(fail_on_inversion=flag, ground=False, gravity=0.0)
+        return physics.simulate_population(mesh, soft, 30, config=cfg, initial_velocity=kick,
+                                           record_every=1, num_bodies=2)
+
+    off, on = run(False), run(True)
+    assert min_volume(off.frames[0]) < 0 and not bool(off.failed[0])
+    np.testing.assert_array_equal(on.failed, [True, False])
+    assert min_volume(on.frames[0]) > 0  # frozen before the inversion
+    np.testing.assert_allclose(on.positions[1], off.positions[1], atol=1e-6)
+
+
 def test_same_inputs_give_bitwise_equal_results():
     mesh = block(2, 2, 2, lift=0.05)
     a = sim(mesh, physics.Material(), 30)
