@@ -444,7 +444,8 @@ def test_gait_muscle_symmetry_of_evolved_attachments():
         f"(see-saw every {config.switch_every}), {config.steps} steps, low caterpillar, "
         "seed 1.",
         f"best fitness: generation 0 {first_best:.4f} m, run best {best_fit:.4f} m "
-        f"({best_fit / (config.steps * config.sim.dt):.3f} m/s for a 0.3 m body).",
+        f"({best_fit / (config.steps * config.sim.dt):.3f} m/s for a 0.3 m body). Such "
+        "speeds are not converged physics: see 'gait_muscle: what the fast gaits are'.",
         f"mirror_pairs_error (0 = mirror-symmetric, / body width): evolved "
         f"{evolved_error:.3f}; random layouts {np.mean(random_errors):.3f} +- "
         f"{np.std(random_errors):.3f} (200 draws); hand-placed {hand_error:.3f}.",
