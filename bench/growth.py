@@ -105,8 +105,8 @@ def report(r: dict, command: str) -> str:
     return (
         f"Measured {date.today().isoformat()} on {machine()} ({versions()}), `{command}`; "
         f"load average (1 / 5 / 15 min) {r['load_before']} before the compile and "
-        f"{r['load_after']} after the runs (`uptime` at the end: {uptime}). The machine is "
-        "shared with other jobs, so the figures are medians and are high.\n\n"
+        f"{r['load_after']} after the runs (`uptime` at the end: {uptime}). The machine is a "
+        "shared VM whose speed varies from run to run: the figures are medians.\n\n"
         f"{r['genomes']} random genomes (7 labels, `random_genome`, fixed key) grown for "
         f"{r['iterations']} iterations into {r['max_tets']} tets, one call of "
         "`jax.jit(jax.vmap(lsystem.grow, in_axes=(0, None, None)), static_argnums=2)`: "

@@ -500,8 +500,8 @@ def main(argv=None) -> None:
     body = (
         f"Measured {started.strftime('%Y-%m-%d %H:%M')} UTC on {lscpu()}; {versions()}. "
         f"`python -m bench.peers --frames {args.frames} --repeats {args.repeats}`; load "
-        f"average (1, 5, 15 min) {load_before} before and {load_after} after, on a machine "
-        "shared with other jobs: compare ratios within one run.\n\n"
+        f"average (1, 5, 15 min) {load_before} before and {load_after} after, on a shared "
+        "VM whose speed varies from run to run: compare ratios within one run.\n\n"
         "The standard scene in every engine: the same `softjax.mesh.box` tet mesh (0.1 m "
         "cubes, 5 tets each), dropped 0.1 m onto friction-0.5 ground, density 1000 kg/m³ "
         "lumped to the vertices, E = 2.8e5 Pa, nu = 0.4, frames of 1/60 s. MuJoCo: "
