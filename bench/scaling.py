@@ -4,7 +4,8 @@ Two sweeps through the standard scene of `bench.physics` (0.1 m cubes, 5 tets ea
 onto friction-0.5 ground, graph-coloured Gauss-Seidel, 4 substeps a frame, float32,
 `physics.simulate_population`), each case in its own process:
 
-* tets: 100 to 10240 tets (box meshes 5x2x2 ... 32x8x8) at a population of 40;
+* tets: 100 to 10240 tets (box meshes 5x2x2 ... 32x8x8) at a population of 40, in the
+  batches `physics.population_batch` picks (the batch column);
 * population: 1 to 640 bodies of the 16x4x4 block (1280 tets), and of the 8x2x2 block, in one
   batch, and where `physics.population_batch` splits the population, also in its batches.
 
@@ -166,7 +167,7 @@ def main(argv=None) -> None:
         f"{load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. Per-core L2: "
         f"{'unknown' if l2 is None else f'{l2 / 2**20:.0f} MiB'}. The standard scene at "
         f"{args.substeps} substeps (see the module docstring); 'state' is x, v and x_prev of "
-        f"the whole batch; 'per tet vs best' is each row's tet-substeps/s over the best row "
+        f"one batch; 'per tet vs best' is each row's tet-substeps/s over the best row "
         f"of its table.\n\n"
         f"Mesh size, 40 bodies:\n\n{table(tet_rows)}\n\n"
         f"Population:\n\n{table(pop_rows)}\n\n![scaling]({args.plot})\n"
