@@ -49,6 +49,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from softjax.mesh.colouring import uncoloured_rows
 from softjax.mesh.tetmesh import TetMesh
+from softjax.sharding import pad_with_first, padded_size
 
 MATERIAL_BOUNDS: dict[str, tuple[float, float]] = {
     "volume_stiffness": (0.1, 1.0),
@@ -977,8 +978,8 @@ def population_batch(mesh: TetMesh, num_bodies: int, dtype=jnp.float32) -> int:
     largest = max(8, BATCH_STATE_BYTES // per_body // 8 * 8)
     if num_bodies <= largest:
         return num_bodies
-    ceil = lambda a, b: -(-a // b)
-    return ceil(ceil(num_bodies, ceil(num_bodies, largest)), 8) * 8
+    batches = padded_size(num_bodies, largest) // largest
+    return padded_size(padded_size(num_bodies, batches) // batches, 8)
 
 
 def _batched_leaves(material, muscles, initial_velocity, num_bodies: int, num_vertices: int):
@@ -997,14 +998,14 @@ def _in_batches(run, inputs, batched, num_bodies: int, batch: int) -> Rollout:
     """`run(batch, *inputs)` over the population in batches of `batch` bodies, one after another
     (`lax.map`): the population is padded with copies of body 0 to whole batches, and the
     padding is cut from the results."""
-    num = -(-num_bodies // batch)
-    index = jnp.concatenate([jnp.arange(num_bodies),
-                             jnp.zeros(num * batch - num_bodies, jnp.int32)])
+    total = padded_size(num_bodies, batch)
+    num = total // batch
 
     def split(leaf, is_batched):
         if not is_batched:
             return None
-        return jnp.asarray(leaf)[index].reshape((num, batch) + jnp.shape(leaf)[1:])
+        leaf = pad_with_first(jnp.asarray(leaf), total - num_bodies)
+        return leaf.reshape((num, batch) + leaf.shape[1:])
 
     parts = jax.tree.map(split, inputs, batched)
     shared = jax.tree.map(lambda leaf, b: None if b else leaf, inputs, batched)
@@ -1015,7 +1016,7 @@ def _in_batches(run, inputs, batched, num_bodies: int, batch: int) -> Rollout:
         return run(batch, *merged)
 
     out = jax.lax.map(one, parts)
-    return jax.tree.map(lambda a: a.reshape((num * batch,) + a.shape[2:])[:num_bodies], out)
+    return jax.tree.map(lambda a: a.reshape((total,) + a.shape[2:])[:num_bodies], out)
 
 
 def simulate(

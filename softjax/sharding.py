@@ -93,7 +93,9 @@ def _leading(tree) -> int:
     return sizes.pop()
 
 
-def _pad(x, pad: int):
+def pad_with_first(x, pad: int):
+    """`x` with `pad` copies of its first member appended along the leading axis (padding
+    that can be cut off again: every member is a real one)."""
     if pad == 0:
         return x
     return jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)], axis=0)
@@ -111,7 +113,7 @@ def map_population(fn, *args):
         return fn(*args)
     size = _leading(args)
     total = padded_size(size, len(devices))
-    padded = jax.tree.map(lambda x: _pad(jnp.asarray(x), total - size), args)
+    padded = jax.tree.map(lambda x: pad_with_first(jnp.asarray(x), total - size), args)
     spec = PartitionSpec(AXIS)
     mapped = jax.shard_map(fn, mesh=population_mesh(), in_specs=spec, out_specs=spec,
                            check_vma=False)
