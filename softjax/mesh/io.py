@@ -45,7 +45,7 @@ def _oriented(tri) -> tuple[int, int, int]:
     return (tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3])
 
 
-def _covered(faces: np.ndarray, vertices: np.ndarray, ties: np.ndarray) -> np.ndarray:
+def _covered(faces: np.ndarray, ties: np.ndarray) -> np.ndarray:
     """Which candidate faces are interior although they belong to a single tet.
 
     A face `(a, b, c)` of an undivided tet whose neighbour across it was divided meets, on
@@ -55,9 +55,7 @@ def _covered(faces: np.ndarray, vertices: np.ndarray, ties: np.ndarray) -> np.nd
     every sub-face that tiles its other side are interior. The test is topological (through
     the ties only), so it holds however the body's parts touch or overlap in space; a
     geometric test (a centroid on a coplanar face) is fooled by unrelated coplanar faces.
-    `vertices` is unused and kept for the signature.
     """
-    del vertices
     covered = np.zeros(len(faces), dtype=bool)
     if len(ties) == 0 or len(faces) == 0:
         return covered
@@ -99,9 +97,9 @@ def _exposed_triangles(mesh: TetMesh) -> np.ndarray:
 
     T-junctions are not split here (see `_split_t_junctions`).
     """
-    vertices, tets, ties = _real(mesh)
+    _, tets, ties = _real(mesh)
     faces = exposed_faces(tets).astype(np.int64).reshape(-1, 3)
-    return faces[~_covered(faces, vertices, ties)]
+    return faces[~_covered(faces, ties)]
 
 
 def _edge_points(a: int, b: int, tie_of: dict, depth: int = 0) -> list[int]:
