@@ -2,9 +2,9 @@
 
 The paper (section 4.1, Table 1): population 40, 100 generations of each population, 8000
 steps an evaluation; "a typical run took 24 hours" on a 2.66 GHz Core i7 (Table 1: 34 and 42
-hours for the static low mesh, 24 and 48 for runs ending on med). Here `coevo.gait_material` with `Config(population=40,
-steps=...)`: a generation evaluates both populations, 2 x 40 rollouts, in one batch, so 100
-generations are the paper's 100 of each.
+hours for the static low mesh, 24 and 48 for runs ending on med). Here `coevo.gait_material`
+with `Config(population=40, steps=...)`: a generation evaluates both populations, 2 x 40
+rollouts, in one batch, so 100 generations are the paper's 100 of each.
 
 For each mesh the bench runs a few generations, times each one (the first includes the
 compilation, reported apart) and extrapolates the median of the others to 100 generations.

@@ -76,13 +76,16 @@ def run_case(size: str, population: int, frames: int, repeats: int, substeps: in
         return r.centroid[:, -1], r.positions[0], r.failed
 
     compile_s, run_s, (_, positions, failed) = time_jitted(rollout, material, repeats=repeats)
+    batch = physics.population_batch(mesh, population) if batch_size is None else batch_size
     z = np.asarray(positions)[:, 2]
     num_tets = int(mesh.num_tets)
     rest_volume = float(physics.volume(mesh))
     return {
         "size": size,
         "population": population,
-        "batch": physics.population_batch(mesh, population) if batch_size is None else batch_size,
+        "batch": batch,
+        # x, v and x_prev of one batch: what one substep reads and writes (float32)
+        "state_mb": 3 * mesh.vertices.shape[0] * 3 * batch * 4 / 1e6,
         "tets": num_tets,
         "frames": frames,
         "substeps": substeps,
@@ -95,6 +98,18 @@ def run_case(size: str, population: int, frames: int, repeats: int, substeps: in
         "failed": bool(np.any(np.asarray(failed))),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
+
+
+def run_case_in_process(size: str, population: int, frames: int, repeats: int, substeps: int,
+                        batch_size: int | None = None) -> dict:
+    """`run_case` in a fresh process, so that its compile time and peak memory are its own."""
+    cmd = [sys.executable, "-m", "bench.physics", "--case", size, "--population",
+           str(population), "--frames", str(frames), "--repeats", str(repeats),
+           "--substeps", str(substeps)]
+    if batch_size is not None:
+        cmd += ["--batch-size", str(batch_size)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def machine() -> str:
@@ -167,11 +182,7 @@ def main(argv=None) -> None:
     for size in SIZES:
         for population in POPULATIONS:
             repeats = 1 if size == "32x8x8" else args.repeats
-            cmd = [sys.executable, "-m", "bench.physics", "--case", size, "--population",
-                   str(population), "--frames", str(args.frames), "--repeats", str(repeats),
-                   "--substeps", str(args.substeps)]
-            out = subprocess.run(cmd, check=True, capture_output=True, text=True)
-            row = json.loads(out.stdout.strip().splitlines()[-1])
+            row = run_case_in_process(size, population, args.frames, repeats, args.substeps)
             rows.append(row)
             print(table([row]).splitlines()[-1], flush=True)
     body = (

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 from datetime import date
 
 TET_SWEEP = ("5x2x2", "8x4x2", "16x4x4", "16x8x4", "32x8x4", "32x8x8")
@@ -33,19 +31,9 @@ POP_SWEEP = (1, 4, 10, 40, 160, 640)
 POP_MESHES = ("8x2x2", "16x4x4")
 
 
-def num_vertices(size: str) -> int:
-    nx, ny, nz = (int(n) for n in size.split("x"))
-    return (nx + 1) * (ny + 1) * (nz + 1)
-
-
 def num_tets(size: str) -> int:
     nx, ny, nz = (int(n) for n in size.split("x"))
     return 5 * nx * ny * nz
-
-
-def state_bytes(size: str, population: int) -> int:
-    """Bytes of x, v and x_prev for the whole batch (float32)."""
-    return 3 * num_vertices(size) * 3 * population * 4
 
 
 def frames_for(size: str, population: int, work: float) -> int:
@@ -69,16 +57,10 @@ def l2_bytes() -> int | None:
 
 def run(size: str, population: int, work: float, repeats: int, substeps: int,
         batch_size: int | None = None) -> dict:
-    frames = frames_for(size, population, work)
-    cmd = [sys.executable, "-m", "bench.physics", "--case", size, "--population",
-           str(population), "--frames", str(frames), "--repeats", str(repeats),
-           "--substeps", str(substeps)]
-    if batch_size is not None:
-        cmd += ["--batch-size", str(batch_size)]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    row = json.loads(out.stdout.strip().splitlines()[-1])
-    row["state_mb"] = state_bytes(size, row["batch"]) / 1e6
-    return row
+    from bench.physics import run_case_in_process
+
+    return run_case_in_process(size, population, frames_for(size, population, work), repeats,
+                               substeps, batch_size)
 
 
 def table(rows: list[dict]) -> str:
@@ -116,8 +98,7 @@ def plot(tet_rows, pop_rows, path: str, l2: int | None) -> None:
             ax.plot([r["state_mb"] for r in rows], [r["tet_substeps_per_s"] for r in rows], "s",
                     label=f"{size}, in batches of population_batch")
     if l2:
-        for a in (ax,):
-            a.axvline(l2 / 1e6, color="grey", ls="--", label=f"L2 ({l2 / 2**20:.0f} MiB)")
+        ax.axvline(l2 / 1e6, color="grey", ls="--", label=f"L2 ({l2 / 2**20:.0f} MiB)")
     ax.set(xscale="log", yscale="log", xlabel="state of the whole batch (MB)",
            ylabel="tet-substeps / s", title="population")
     ax.legend(fontsize=8)
