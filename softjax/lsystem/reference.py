@@ -271,15 +271,14 @@ class _Growth:
         if shortest < self.min_edge:
             self.enqueue(face)  # blocked: the children would be too small
             return
-        if any(v is not None and self.parents.get(v) != tuple(sorted((parent[i], parent[j])))
-               for (i, j), v in m.items()):
+        ends = {(i, j): tuple(sorted((parent[i], parent[j]))) for i, j in edges}
+        if any(v is not None and self.parents.get(v) != ends[e] for e, v in m.items()):
             self.enqueue(face)  # blocked: a midpoint lands on a vertex of another edge
             return
         for i, j in edges:
             if m[i, j] is None:
                 m[i, j] = self.add_vertex(_mid(points[i], points[j]))
-            a, b = sorted((parent[i], parent[j]))
-            self.parents[m[i, j]] = (a, b)  # for the ties
+            self.parents[m[i, j]] = ends[i, j]  # for the ties
 
         corners = [
             [parent[0], m[0, 1], m[0, 2], m[0, 3]],
