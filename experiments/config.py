@@ -8,7 +8,10 @@ added to the library appears here without an edit. Three things are taken out of
 scheme nodes and given their own top-level nodes, because they are shared or named apart
 in the paper:
 
-* `sim.*`: the simulator settings (`physics.SimConfig`), the same for every scheme;
+* `sim.*`: the simulator settings (`physics.SimConfig`). Each is None unless set, and None
+  keeps the scheme's own value (its library `Config().sim`: the gait schemes run 16
+  substeps with 1 N muscles, developmental 8 substeps), so `sim.substeps=32` changes one
+  setting of whichever scheme runs;
 * `mesh.resolution`, `mesh.switches`, `mesh.switch_every`: the caterpillar's resolution
   (gait-muscle's `resolution`, gait-material's `end_resolution`, `num_switches`,
   `resolution_every`); developmental bodies are grown, so setting them there is an error;
@@ -70,8 +73,10 @@ def _field_type(owner: type, name: str, hint) -> type:
                     f"fields (add a node for it in experiments/config.py)")
 
 
-def _mirror(cls_name: str, library_cls: type, exclude=(), extra=()) -> type:
-    """A Hydra dataclass with the same scalar fields and defaults as `library_cls`."""
+def _mirror(cls_name: str, library_cls: type, exclude=(), extra=(),
+            unset: bool = False) -> type:
+    """A Hydra dataclass with the same scalar fields and defaults as `library_cls`; with
+    `unset`, every field is Optional and defaults to None instead ("not set here")."""
     hints = typing.get_type_hints(library_cls)
     fields = list(extra)
     for f in dataclasses.fields(library_cls):
@@ -79,13 +84,27 @@ def _mirror(cls_name: str, library_cls: type, exclude=(), extra=()) -> type:
             continue
         if f.default is dataclasses.MISSING:
             raise TypeError(f"{library_cls.__name__}.{f.name} has no default")
-        fields.append((f.name, _field_type(library_cls, f.name, hints[f.name]),
-                       dataclasses.field(default=f.default)))
+        kind = _field_type(library_cls, f.name, hints[f.name])
+        if unset:
+            fields.append((f.name, kind | None, dataclasses.field(default=None)))
+        else:
+            fields.append((f.name, kind, dataclasses.field(default=f.default)))
     return dataclasses.make_dataclass(cls_name, fields)
 
 
-SimConf = _mirror("SimConf", physics.SimConfig)
-"""`sim.*`: every field of `physics.SimConfig`."""
+SimConf = _mirror("SimConf", physics.SimConfig, unset=True)
+"""`sim.*`: every field of `physics.SimConfig`, None = the scheme's own value."""
+
+
+def scheme_sim(name: str, sim) -> physics.SimConfig:
+    """Scheme `name`'s default `SimConfig` with the `sim.*` values that are set (not None).
+
+    Raises:
+        ValueError: a value the SimConfig rejects (its message names the field).
+    """
+    base = SCHEMES[name].Config.__dataclass_fields__["sim"].default
+    values = sim if isinstance(sim, dict) else OmegaConf.to_container(sim, resolve=True)
+    return dataclasses.replace(base, **{k: v for k, v in values.items() if v is not None})
 
 
 def _scheme_conf(name: str) -> type:
@@ -294,7 +313,7 @@ def library_config(cfg: DictConfig):
     values = OmegaConf.to_container(cfg.scheme, resolve=True)
     values.pop("name")
     values.update(mesh_values(name, cfg.mesh))
-    values["sim"] = physics.SimConfig(**OmegaConf.to_container(cfg.sim, resolve=True))
+    values["sim"] = scheme_sim(name, cfg.sim)
     entry = SCHEMES[name]
     config = entry.Config(**values)
     _check_schedule_fits(name, config)

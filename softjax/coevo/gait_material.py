@@ -64,13 +64,24 @@ UNCOMPILED_FIELDS = ("generations", "end_resolution", "num_switches", "resolutio
 MATERIAL_LOWER = np.array([lo for lo, _ in physics.MATERIAL_BOUNDS.values()], np.float32)
 MATERIAL_UPPER = np.array([hi for _, hi in physics.MATERIAL_BOUNDS.values()], np.float32)
 
+SIM = physics.SimConfig(substeps=16)
+"""Gait-material's simulator settings: 16 substeps, where the physics default is 8. An
+evolved robot's distance in 400 steps, evolved at 8 substeps (0.27 m), was 0.64 m and 0.055 m
+when the same robot was replayed at 32 and 64 substeps; evolved at 16 (0.46 m), it was 0.40
+and 0.31 m (RESULTS.md, "Which setting gives converged gaits"; `python -m
+experiments.calibration` measures it). Its eight muscles are the hand-placed ones, which do
+not crush the body as gait-muscle's evolved attachments can, so they keep the default 2.5 N
+(at 1 N the replays scattered more: 0.09, 0.14, 0.07 m). It costs twice the rollout time of
+8 substeps."""
+
 # Incremented each time the generation function is traced (tests count recompilations).
 TRACES = {"count": 0}
 
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Gait-Material settings; defaults are the paper's where it gives them.
+    """Gait-Material settings; defaults are the paper's where it gives them. `sim` defaults to
+    `SIM` (16 substeps).
 
     Dynamic fields (`DYNAMIC`) are traced arguments of the compiled generation; changing
     them does not recompile.
@@ -111,7 +122,7 @@ class Config:
     refine_steps: int = 3
     refine_learning_rate: float = 0.1
     refine_window: int = 0
-    sim: physics.SimConfig = physics.SimConfig()
+    sim: physics.SimConfig = SIM
 
     def __post_init__(self):
         schemes.check_positive_int("population", self.population, 2)

@@ -48,13 +48,25 @@ ATTACHMENT_MUTATIONS = ("neighbour", "surface")
 ATTACHMENT_INITS = ("random", "initial")
 FITNESSES = ("distance", "forward_distance")
 
+SIM = physics.SimConfig(substeps=16, muscle_force=1.0)
+"""Gait-muscle's simulator settings: 16 substeps and 1 N muscles, where the physics defaults
+are 8 and 2.5 N. Evolution exploits whatever the time step does not resolve: at 8 substeps,
+and with 2.5 N at 16, evolved robots covered metres in 400 steps (3.1 m, 9.5 m) that shrank
+to centimetres when the same robot was replayed at 32 or 64 substeps (their muscles crush a
+tet inside out, and the body launches). At 16 substeps with 1 N the evolved distance (6.6
+cm) held at 32 and 64 substeps (3.2-3.4 cm) and no tet inverted (RESULTS.md, "Which setting
+gives converged gaits"; `python -m experiments.calibration --scheme gait_muscle` measures
+it). It costs twice the rollout time of 8 substeps."""
+
 # Incremented each time the generation function is traced (tests count recompilations).
 TRACES = {"count": 0}
 
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Gait-Muscle settings; defaults are the paper's where it gives them.
+    """Gait-Muscle settings; defaults are the paper's where it gives them. `sim` defaults to
+    `SIM` (16 substeps, 1 N muscles), the setting whose evolved gaits hold at finer time
+    steps.
 
     Dynamic fields (`DYNAMIC`) are passed to the compiled generation as traced values, so
     changing them does not recompile; every other field is static.
@@ -85,7 +97,7 @@ class Config:
     selection: str = "tournament"
     tournament_size: int = 3
     fitness: str = "distance"
-    sim: physics.SimConfig = physics.SimConfig()
+    sim: physics.SimConfig = SIM
 
     def __post_init__(self):
         schemes.check_positive_int("population", self.population, 2)

@@ -1,0 +1,106 @@
+"""Is an evolved gait the robot's or the solver's? Evolve under one simulator setting, then
+replay the best robot alone at that setting and at finer time steps.
+
+    python -m experiments.calibration --scheme gait_material --settings 8:2.5 16:1.0
+
+Each setting is `substeps:muscle_force`. The evolution is the scheme's slow RESULTS test
+(`tests/test_schemes.py`): gait_muscle population 16, 2 x 20 generations, see-saw every 10;
+gait_material population 12, 30 generations, swap every 10; 400 steps on the low
+caterpillar, seed 1. A setting can be trusted when the evolved distance survives the finer
+steps (RESULTS.md, "Which setting gives converged gaits"). One JSON line per setting goes to
+stdout, and a markdown table row per setting at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import jax
+
+from experiments import robots
+from softjax import physics
+from softjax.coevo import SCHEMES, gait_material, gait_muscle
+
+REPLAY_SUBSTEPS = (32, 64)
+
+
+def slow_test_config(name: str, sim: physics.SimConfig):
+    """The slow RESULTS test's run of scheme `name`, under `sim`."""
+    if name == "gait_muscle":
+        return gait_muscle.Config(population=16, generations_each=20, switch_every=10,
+                                  steps=400, sim=sim)
+    if name == "gait_material":
+        return gait_material.Config(population=12, generations=30, swap_every=10, steps=400,
+                                    sim=sim)
+    raise ValueError(f"--scheme must be gait_muscle or gait_material, got {name!r}")
+
+
+def parse_setting(text: str) -> tuple[int, float]:
+    try:
+        substeps, force = text.split(":")
+        return int(substeps), float(force)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"a setting is substeps:muscle_force (e.g. 16:1.0), got {text!r}") from None
+
+
+def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool = False,
+              seed: int = 1) -> dict:
+    """Evolve scheme `name` at one setting and replay its best at finer steps."""
+    base = SCHEMES[name].Config().sim
+    sim = dataclasses.replace(base, substeps=substeps, muscle_force=force,
+                              fail_on_inversion=fail_on_inversion)
+    config = slow_test_config(name, sim)
+    start = time.perf_counter()
+    state, history = SCHEMES[name].run(jax.random.key(seed), config)
+    wall = time.perf_counter() - start
+    robot = robots.best_robot(name, state, config)
+    row = {"scheme": name, "substeps": substeps, "muscle_force": force,
+           "fail_on_inversion": fail_on_inversion, "wall_s": round(wall, 1),
+           "best_gen0": float(history[0]["best"]),
+           "best_evolved": max(float(m["best"]) for m in history)}
+    out, fit = robots.rollout(robot)
+    row["replayed"] = fit
+    row["replayed_failed"] = bool(out.failed)
+    for n in REPLAY_SUBSTEPS:
+        finer = dataclasses.replace(robot, sim=dataclasses.replace(
+            robot.sim, substeps=n, fail_on_inversion=False))
+        row[f"at_{n}"] = robots.rollout(finer)[1]
+    return row
+
+
+def table_row(row: dict) -> str:
+    flag = "on" if row["fail_on_inversion"] else "off"
+    replay = f"{row['replayed']:.3f}" + (" (failed)" if row["replayed_failed"] else "")
+    finer = " | ".join(f"{row[f'at_{n}']:.3f}" for n in REPLAY_SUBSTEPS)
+    return (f"| {row['substeps']} | {row['muscle_force']:g} N | {flag} | {row['wall_s']:.0f} | "
+            f"{row['best_gen0']:.4f} | {row['best_evolved']:.3f} | {replay} | {finer} |")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scheme", default="gait_material",
+                        choices=("gait_muscle", "gait_material"))
+    parser.add_argument("--settings", nargs="+", type=parse_setting,
+                        default=[(8, 2.5), (16, 1.0)])
+    parser.add_argument("--fail-on-inversion", action="store_true")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args(argv)
+    rows = []
+    for substeps, force in args.settings:
+        row = calibrate(args.scheme, substeps, force, args.fail_on_inversion, args.seed)
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    print("| substeps | muscle force | fail_on_inversion | evolution wall s | best, gen. 0 (m) "
+          "| best evolved (m) | same robot replayed alone (m) | "
+          + " | ".join(f"at {n} substeps" for n in REPLAY_SUBSTEPS) + " |")
+    print("|---:|---:|---|---:|---:|---:|---:|" + "---:|" * len(REPLAY_SUBSTEPS))
+    for row in rows:
+        print(table_row(row))
+
+
+if __name__ == "__main__":
+    main()
