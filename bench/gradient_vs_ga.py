@@ -97,13 +97,13 @@ def _robot(resolution: str):
 def _value_and_grad(mesh, pairs, num_steps, checkpoint_every=None, window=None):
     import jax
 
-    from softjax import gradient
+    from softjax import compiler, gradient
 
     def f(g, m):
         return gradient.distance(g, m, mesh, pairs, num_steps, checkpoint_every=checkpoint_every,
                                  window=window, window_mode="sum")[0]
 
-    return jax.jit(jax.value_and_grad(f, (0, 1)))
+    return compiler.jit(jax.value_and_grad(f, (0, 1)))
 
 
 def _norm(grads):
@@ -112,14 +112,13 @@ def _norm(grads):
 
 def _memory_child(kind, resolution, num_steps, checkpoint_every, window):
     """Run one measurement in this (fresh) process; print a JSON line."""
-    import jax
 
-    from softjax import gradient
+    from softjax import compiler, gradient
 
     mesh, pairs, gait, material = _robot(resolution)
     start = time.perf_counter()
     if kind == "forward":
-        f = jax.jit(lambda g, m: gradient.distance(g, m, mesh, pairs, num_steps)[0])
+        f = compiler.jit(lambda g, m: gradient.distance(g, m, mesh, pairs, num_steps)[0])
         value, grad_norm = float(f(gait, material)), float("nan")
     else:
         value, grads = _value_and_grad(mesh, pairs, num_steps, checkpoint_every,

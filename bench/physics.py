@@ -31,13 +31,15 @@ POPULATIONS = (1, 40)
 
 
 def time_jitted(fn, *args, repeats: int):
-    """Compile `jax.jit(fn)` for `args`, run it `repeats` times: `(compile_s, median run_s,
-    last output)`."""
+    """Compile `softjax.compiler.jit(fn)` for `args`, run it `repeats` times: `(compile_s,
+    median run_s, last output)`."""
     import jax
     import numpy as np
 
+    from softjax import compiler
+
     t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
+    compiled = compiler.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
     times = []
     for _ in range(repeats):

@@ -228,7 +228,7 @@ def stage_fitness(genome, config, last: int):
     import jax
 
     from experiments import robots
-    from softjax import lsystem
+    from softjax import compiler, lsystem
     from softjax.coevo import developmental
 
     capacity = lsystem.Capacity(max_tets=config.max_tets, max_iterations=last)
@@ -236,7 +236,7 @@ def stage_fitness(genome, config, last: int):
     meshes = jax.tree.map(lambda a: a[1:], stages.mesh)
     score = robots.developmental_score(config)
 
-    @jax.jit
+    @compiler.jit
     def evaluate(meshes):  # as the scheme's evaluation (developmental.simulate_grown)
         r = developmental.simulate_grown(meshes, config)
         return jax.vmap(lambda c, f: score(c, failed=f))(r.centroid, r.failed)

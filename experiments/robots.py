@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from softjax import physics
+from softjax import compiler, physics
 from softjax.coevo import developmental, gait_material, gait_muscle
 from softjax.coevo import fitness as fitnesslib
 from softjax.mesh import TetMesh
@@ -97,7 +97,7 @@ def developmental_score(config) -> Callable:
                              filter=config.fitness_filter, window=config.fitness_window)
 
 
-@functools.partial(jax.jit, static_argnames=("num_steps", "record_every", "config"))
+@functools.partial(compiler.jit, static_argnames=("num_steps", "record_every", "config"))
 def _simulate(mesh, material, muscles, cycle, num_steps, record_every, config):
     return physics.simulate(mesh, material, num_steps, muscles=muscles, stiffness_cycle=cycle,
                             config=config, record_every=record_every)

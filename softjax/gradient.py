@@ -58,7 +58,7 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array, Float, Int
 
-from softjax import physics
+from softjax import compiler, physics
 from softjax.mesh.tetmesh import TetMesh
 
 GAIT_FIELDS = ("period", "phase", "duty")
@@ -379,7 +379,7 @@ def _finite_per_body(tree, num_bodies):
     return functools.reduce(jnp.logical_and, leaves)
 
 
-@functools.partial(jax.jit, static_argnames=(
+@functools.partial(compiler.jit, static_argnames=(
     "num_steps", "steps", "optimizer", "checkpoint_every", "window", "window_mode", "objective",
     "train", "margin"))
 def _refine_batch(gaits, materials, mesh, pairs, lower, upper, learning_rate, config, masks, *,

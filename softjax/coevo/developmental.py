@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from softjax import lsystem, physics, sharding
+from softjax import compiler, lsystem, physics, sharding
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes
@@ -359,7 +359,7 @@ def _generation(state: State, params: dict, cfg: Config):
     return new_state, metrics
 
 
-_compiled = jax.jit(_generation, static_argnames=("cfg",))
+_compiled = compiler.jit(_generation, static_argnames=("cfg",))
 
 
 def make_generation(config: Config):

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from softjax import gradient, physics
+from softjax import compiler, gradient, physics
 from softjax import mesh as meshlib
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
@@ -325,7 +325,7 @@ def _generation(state: State, mesh, params: dict, swap_every, cfg: Config):
     return new_state, metrics
 
 
-_compiled = jax.jit(_generation, static_argnames=("cfg",))
+_compiled = compiler.jit(_generation, static_argnames=("cfg",))
 
 # Rollout segment length of the refinement's jax.checkpoint (longer horizons only): memory
 # O(steps / 100 + 100) states instead of O(steps).
@@ -371,7 +371,7 @@ def _refine(state: State, mesh, learning_rate, swap_every, cfg: Config):
     return state, metrics
 
 
-_compiled_refine = jax.jit(_refine, static_argnames=("cfg",))
+_compiled_refine = compiler.jit(_refine, static_argnames=("cfg",))
 
 
 def _no_refine_metrics(cfg: Config) -> dict:

@@ -36,8 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from softjax import compiler, physics
 from softjax import mesh as meshlib
-from softjax import physics
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
 from softjax.coevo import schemes
@@ -314,7 +314,7 @@ def _generation(state: State, b: Body, params: dict, cfg: Config):
     return new_state, metrics
 
 
-_compiled = jax.jit(_generation, static_argnames=("cfg",))
+_compiled = compiler.jit(_generation, static_argnames=("cfg",))
 
 
 def make_generation(config: Config):

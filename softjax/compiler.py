@@ -1,0 +1,78 @@
+"""`jax.jit` with the XLA options the solver runs fastest under.
+
+XLA's CPU backend hands small reductions (a dot product over the 3 coordinates of a
+constraint's vertices, the einsum of the volume constraint's denominator) to its YNN
+library as separate calls. Inside the solver's colour loops there are 22 of them a substep,
+each on a few kilobytes, and their call overhead outweighs the arithmetic: the standard
+scene (16x4x4 cubes, 40 bodies) ran 1.3-1.4x faster with them off and gave the same
+positions to float rounding (measured 2026-12-16, 2-core Xeon, jax 0.10.2; BENCHMARKS.md). Writing
+the sums out by hand removes the calls too, but was slower than XLA's own reduction
+emitter: so the option it is.
+
+`jit` passes `CPU_OPTIONS` as `compiler_options` when the default backend is the CPU, and
+nothing elsewhere. It decides at the first call, not at import, so importing softjax never
+starts a backend (`jax.distributed.initialize` must come first on a cluster). Every jitted
+entry point of softjax and the app uses it; to get the same speed in your own `jax.jit`,
+pass `compiler_options=softjax.compiler.options()`.
+"""
+
+from __future__ import annotations
+
+import functools
+import threading
+
+import jax
+
+CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+"""XLA debug options for the CPU backend: no YNN fusions (module docstring)."""
+
+
+def options() -> dict:
+    """The compiler options for the default backend: `CPU_OPTIONS` on a CPU, else `{}`."""
+    return dict(CPU_OPTIONS) if jax.default_backend() == "cpu" else {}
+
+
+class _LazyJit:
+    """`jax.jit(fun, **kwargs)` built at the first use, with `options()` added.
+
+    JAX takes compiler options on a top-level jit only; called inside another jit (whose
+    own options then apply), the same function runs as a plain `jax.jit`."""
+
+    def __init__(self, fun, kwargs):
+        self._fun, self._kwargs = fun, kwargs
+        self._given = kwargs.pop("compiler_options", None) or {}
+        self._jitted = None
+        self._nested = jax.jit(fun, **kwargs)
+        self._lock = threading.Lock()
+        functools.update_wrapper(self, fun)
+
+    def _get(self):
+        if self._jitted is None:
+            with self._lock:
+                if self._jitted is None:
+                    opts = {**options(), **self._given}
+                    self._jitted = jax.jit(self._fun, compiler_options=opts or None,
+                                           **self._kwargs)
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
+        try:
+            return self._get()(*args, **kwargs)
+        except ValueError as e:  # staged into an enclosing jit: its options apply
+            if "can only be passed to top-level" not in str(e):
+                raise
+            return self._nested(*args, **kwargs)
+
+    def __getattr__(self, name):  # lower, trace, eval_shape, clear_cache, ...
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self._get(), name)
+
+
+def jit(fun=None, **kwargs):
+    """`jax.jit(fun, **kwargs)` with `options()` as its compiler options (merged under any
+    `compiler_options` given). Usable as `jit(f, static_argnames=...)` or as a decorator
+    `@functools.partial(jit, static_argnames=...)`."""
+    if fun is None:
+        return functools.partial(jit, **kwargs)
+    return _LazyJit(fun, dict(kwargs))
