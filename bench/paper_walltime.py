@@ -81,6 +81,8 @@ def main(argv=None) -> None:
     parser.add_argument("--generations", type=int, default=5)
     parser.add_argument("--output", default="BENCHMARKS.md")
     args = parser.parse_args(argv)
+    from softjax.coevo import gait_material
+
     load0 = os.getloadavg()
     rows = []
     for case in args.cases:
@@ -101,7 +103,8 @@ def main(argv=None) -> None:
         f"{args.generations}`; load average (1 / 5 / 15 min) {load0[0]:.2f} / {load0[1]:.2f} / "
         f"{load0[2]:.2f} before and {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. "
         "The paper's Gait-Material setting: population 40, 2 x 40 rollouts a generation "
-        "(gaits and materials), default `SimConfig` (8 substeps a frame of 1/60 s, "
+        f"(gaits and materials), gait-material's default `SimConfig` "
+        f"({gait_material.SIM.substeps} substeps a frame of 1/60 s, "
         "Gauss-Seidel, float32), extrapolated to 100 generations of 8000 steps (module "
         "docstring); the paper's hours are for the same setting on PhysX and a 2.66 GHz "
         f"Core i7.{check}\n\n{table(rows)}\n"

@@ -11,7 +11,10 @@ E = 2.8e5 Pa, nu = 0.4, frames of 1/60 s. The peers:
 * Newton XPBD (`add_soft_mesh` with the Lamé parameters of E and nu, 10 substeps x 10
   iterations, warp's CPU device): 16x4x4 in one world, 8x2x2 in 40 worlds.
 * softjax (`bench.physics.run_case`: `physics.simulate_population`, graph-coloured
-  Gauss-Seidel, 4 substeps, float32): 16x4x4 x 40 bodies and 8x2x2 x 40 bodies.
+  Gauss-Seidel, 4 substeps, float32): 16x4x4 x 40 bodies and 8x2x2 x 40 bodies, in one
+  process on one XLA device (XLA runs this solver on about one thread); and 16x4x4 x 40
+  split over 2 forced host devices (`bench.devices.run_case`, `sharding.map_population`),
+  which uses both cores as MuJoCo's `rollout` does with its 2 threads.
 
 Each case runs in its own process, so a crash, a hang or a missing package in one leaves
 the others standing; a peer that is not installed is reported as "not installed".
@@ -67,7 +70,10 @@ CASES = {
     "newton-8x2x2-40": ("newton", "8x2x2", 40),
     "softjax-16x4x4-40": ("softjax", "16x4x4", 40),
     "softjax-8x2x2-40": ("softjax", "8x2x2", 40),
+    "softjax-16x4x4-40-2dev": ("softjax", "16x4x4", 40),
 }
+# Cases run on N forced host devices (one per core; the flag is set in the case's process).
+HOST_DEVICES = {"softjax-16x4x4-40-2dev": 2}
 PACKAGES = {"mujoco": "mujoco", "newton": "newton", "softjax": "jax"}
 SETTINGS = {
     "mujoco-16x4x4-1": f"flex, Euler, {MUJOCO_SUBSTEPS} substeps, `mj_step`, 1 thread",
@@ -81,6 +87,8 @@ SETTINGS = {
                          "`simulate_population`",
     "softjax-8x2x2-40": f"Gauss-Seidel, {SOFTJAX_SUBSTEPS} substeps, float32, "
                         "`simulate_population`",
+    "softjax-16x4x4-40-2dev": f"Gauss-Seidel, {SOFTJAX_SUBSTEPS} substeps, float32, "
+                              "`simulate_population` split over 2 host devices (both cores)",
 }
 
 
@@ -291,10 +299,15 @@ def run_softjax(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
     import jax
     import numpy as np
 
-    from softjax import physics
+    from softjax import compiler, physics
     from softjax.mesh import box, translate
 
-    row = run_case(cubes, bodies, frames, repeats, SOFTJAX_SUBSTEPS)
+    if jax.device_count() > 1:  # a HOST_DEVICES case: the bodies split over the devices
+        from bench.devices import run_case as run_split
+
+        row = run_split(cubes, bodies, frames, repeats, SOFTJAX_SUBSTEPS)
+    else:
+        row = run_case(cubes, bodies, frames, repeats, SOFTJAX_SUBSTEPS)
     # run_case keeps its final positions to itself: one more (untimed) rollout of body 0 for
     # the rest sag as defined here, on bench/physics.py's scene
     nx, ny, nz = (int(n) for n in cubes.split("x"))
@@ -302,13 +315,14 @@ def run_softjax(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
     config = physics.SimConfig(substeps=SOFTJAX_SUBSTEPS, young_max=YOUNG, poisson=POISSON,
                                density=DENSITY)
     material = physics.Material(1.0, 1.0, FRICTION, 0.5)
-    out = jax.jit(lambda m: physics.simulate(m, material, frames, config=config))(mesh)
+    out = compiler.jit(lambda m: physics.simulate(m, material, frames, config=config))(mesh)
     final = np.asarray(out.positions, np.float64)[np.asarray(mesh.vertex_mask)]
     rest = np.asarray(mesh.vertices, np.float64)[np.asarray(mesh.vertex_mask)]
     tets = np.asarray(mesh.tets)[np.asarray(mesh.tet_mask)]
     return {"warmup_s": row["compile_s"], "run_s": row["run_s"], "tets": row["tets"],
             "substeps": SOFTJAX_SUBSTEPS,
-            "failed": row["failed"], "peak_rss_mb": row["peak_rss_mb"],
+            "failed": row["failed"], "peak_rss_mb": row.get("peak_rss_mb"),
+            "devices": jax.device_count(),
             **rest_measures(rest, final, tets, nz * CELL)}
 
 
@@ -341,8 +355,12 @@ def run_subprocess(name: str, frames: int, repeats: int, timeout: float) -> dict
             "setting": SETTINGS[name]}
     cmd = [sys.executable, "-m", "bench.peers", "--case", name, "--frames", str(frames),
            "--repeats", str(repeats)]
+    env = dict(os.environ)
+    if name in HOST_DEVICES:
+        flag = f"--xla_force_host_platform_device_count={HOST_DEVICES[name]}"
+        env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {flag}".strip()
     try:
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
         return {**base, "status": f"failed (timed out after {timeout:.0f} s)"}
     for line in reversed(out.stdout.strip().splitlines()):
@@ -437,7 +455,8 @@ def ratio_table(rows) -> str:
         if r["status"] != "ok":
             lines.append(f"| {r['cubes']} x {r['bodies']} | {r['status']} | | | | |")
             continue
-        cells = [f"{r['cubes']} x {r['bodies']}", f"{r['tet_frames_per_s']:.3g}"]
+        where = f", {HOST_DEVICES[r['case']]} devices" if r["case"] in HOST_DEVICES else ""
+        cells = [f"{r['cubes']} x {r['bodies']}{where}", f"{r['tet_frames_per_s']:.3g}"]
         for b in (best, best_newton):
             if b is None:
                 cells += ["none ran", "-"]

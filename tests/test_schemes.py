@@ -443,9 +443,10 @@ def test_gait_muscle_symmetry_of_evolved_attachments():
         f"config: population {config.population}, {2 * config.generations_each} generations "
         f"(see-saw every {config.switch_every}), {config.steps} steps, low caterpillar, "
         "seed 1.",
+        f"simulator: {config.sim.substeps} substeps, {config.sim.muscle_force:g} N muscles "
+        "(`gait_muscle.SIM`, chosen in 'gait_muscle: what the fast gaits are').",
         f"best fitness: generation 0 {first_best:.4f} m, run best {best_fit:.4f} m "
-        f"({best_fit / (config.steps * config.sim.dt):.3f} m/s for a 0.3 m body). Such "
-        "speeds are not converged physics: see 'gait_muscle: what the fast gaits are'.",
+        f"({best_fit / (config.steps * config.sim.dt):.3f} m/s for a 0.3 m body).",
         f"mirror_pairs_error (0 = mirror-symmetric, / body width): evolved "
         f"{evolved_error:.3f}; random layouts {np.mean(random_errors):.3f} +- "
         f"{np.std(random_errors):.3f} (200 draws); hand-placed {hand_error:.3f}.",
@@ -471,6 +472,8 @@ def test_gait_material_evolved_vs_best_guess_material():
     _write_result("gait_material: evolved vs best-guess material", [
         f"config: population {config.population}, {config.generations} generations, swap "
         f"every {config.swap_every}, {config.steps} steps, low caterpillar, seed 1.",
+        f"simulator: {config.sim.substeps} substeps, {config.sim.muscle_force:g} N muscles "
+        "(`gait_material.SIM`).",
         "evolved material: " + ", ".join(
             f"{n} {v:.3f}" for n, v in zip(names, np.asarray(state.best_material),
                                            strict=True)),
