@@ -9,7 +9,8 @@ Three ways to roll out 16 bodies for the same frames:
 * vmap: the same 16 padded blocks through `jax.vmap(physics.simulate)` (a batched gather
   and scatter per constraint pass), the plain reference.
 
-Speed is real tet-frames per second (padding not counted), median of the repeats after
+Speed is real tet-frames per second (padding not counted; a second ratio counts the padded
+tet slots too), median of the repeats after
 compilation; the ratios inside one run are what to compare on a shared machine.
 
     python -m bench.morphologies [--frames 200] [--repeats 3]
@@ -45,6 +46,7 @@ def run(frames: int, repeats: int) -> list[dict]:
     meshes = stack([pad(b, cap("vertices"), cap("tets"), cap("edges"), cap("faces"),
                         cap("ties"), colour_shapes=colours) for b in bodies])
     different_tets = int(np.asarray(meshes.tet_mask).sum())
+    padded_tets = int(np.prod(meshes.tet_mask.shape))  # tet slots: 16 x the largest body
     shared_mesh = bodies[-1]
     n = len(bodies)
     population = jax.tree.map(lambda v: jnp.full((n,), v, jnp.float32), material)
@@ -52,20 +54,22 @@ def run(frames: int, repeats: int) -> list[dict]:
     rows = []
     cases = [
         ("shared (simulate_population)", int(shared_mesh.num_tets) * n,
+         n * int(shared_mesh.tets.shape[0]),
          lambda m: physics.simulate_population(shared_mesh, m, frames, config=config).centroid,
          population),
-        ("disjoint (simulate_bodies)", different_tets,
+        ("disjoint (simulate_bodies)", different_tets, padded_tets,
          lambda ms: physics.simulate_bodies(ms, material, frames, config=config).centroid,
          meshes),
-        ("vmap(simulate)", different_tets,
+        ("vmap(simulate)", different_tets, padded_tets,
          lambda ms: jax.vmap(lambda m: physics.simulate(m, material, frames,
                                                         config=config).centroid)(ms),
          meshes),
     ]
-    for name, tets, fn, arg in cases:
+    for name, tets, slots, fn, arg in cases:
         compile_s, run_s, _ = time_jitted(fn, arg, repeats=repeats)
-        rows.append({"case": name, "tets": tets, "compile_s": compile_s, "run_s": run_s,
-                     "tet_frames_per_s": tets * frames / run_s})
+        rows.append({"case": name, "tets": tets, "slots": slots, "compile_s": compile_s,
+                     "run_s": run_s, "tet_frames_per_s": tets * frames / run_s,
+                     "slot_frames_per_s": slots * frames / run_s})
         print(rows[-1], flush=True)
     return rows
 
@@ -77,16 +81,22 @@ def main(argv=None) -> None:
     parser.add_argument("--output", default="BENCHMARKS.md")
     args = parser.parse_args(argv)
     rows = run(args.frames, args.repeats)
-    base = rows[0]["tet_frames_per_s"]
-    lines = ["| batch | real tets | compile s | run s | tet-frames/s | vs shared |",
-             "|---|---|---|---|---|---|"]
+    base, base_slots = rows[0]["tet_frames_per_s"], rows[0]["slot_frames_per_s"]
+    lines = ["| batch | real tets | tet slots (padding included) | compile s | run s "
+             "| tet-frames/s | vs shared | per tet slot, vs shared |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['case']} | {r['tets']} | {r['compile_s']:.1f} | {r['run_s']:.2f} "
-                     f"| {r['tet_frames_per_s']:.3g} | {r['tet_frames_per_s'] / base:.2f}x |")
+        lines.append(f"| {r['case']} | {r['tets']} | {r['slots']} | {r['compile_s']:.1f} "
+                     f"| {r['run_s']:.2f} | {r['tet_frames_per_s']:.3g} "
+                     f"| {r['tet_frames_per_s'] / base:.2f}x "
+                     f"| {r['slot_frames_per_s'] / base_slots:.2f}x |")
     body = (f"Measured {date.today().isoformat()} on {machine()} ({versions()}), load average "
             f"{os.getloadavg()[0]:.1f}, `python -m bench.morphologies --frames {args.frames}`: "
             "16 bodies, 4 substeps, graph-coloured Gauss-Seidel (see the module docstring "
-            "for the three cases).\n\n" + "\n".join(lines) + "\n")
+            "for the three cases). 'vs shared' compares real tets a second; 'per tet slot' "
+            "counts the padded slots too (each body padded to the largest, as the "
+            "developmental scheme's fixed buffers are), which shows how much of the gap is "
+            "padding.\n\n" + "\n".join(lines) + "\n")
     write_section(args.output, "Morphologies", body)
     print(f"wrote {args.output}")
 
