@@ -3,12 +3,14 @@ replay the best robot alone at that setting and at finer time steps.
 
     python -m experiments.calibration --scheme gait_material --settings 8:2.5 16:1.0
 
-Each setting is `substeps:muscle_force`. The evolution is the scheme's slow RESULTS test
+Each setting is `substeps:muscle_force` (developmental bodies have no muscles: the force is
+ignored there). The gait schemes' evolution is their slow RESULTS test
 (`tests/test_schemes.py`): gait_muscle population 16, 2 x 20 generations, see-saw every 10;
 gait_material population 12, 30 generations, swap every 10; 400 steps on the low
-caterpillar, seed 1. A setting can be trusted when the evolved distance survives the finer
-steps (RESULTS.md, "Which setting gives converged gaits"). One JSON line per setting goes to
-stdout, and a markdown table row per setting at the end.
+caterpillar, seed 1. developmental's is the app's quick preset (population 8, 8 generations,
+6 growth iterations, 64 tets, 800 steps). A setting can be trusted when the evolved distance
+survives the finer steps (RESULTS.md, "Which setting gives converged gaits"). One JSON line
+per setting goes to stdout, and a markdown table row per setting at the end.
 """
 
 from __future__ import annotations
@@ -22,9 +24,10 @@ import jax
 
 from experiments import robots
 from softjax import physics
-from softjax.coevo import SCHEMES, gait_material, gait_muscle
+from softjax.coevo import SCHEMES, developmental, gait_material, gait_muscle
 
 REPLAY_SUBSTEPS = (32, 64)
+SCHEME_NAMES = ("gait_muscle", "gait_material", "developmental")
 
 
 def slow_test_config(name: str, sim: physics.SimConfig):
@@ -35,7 +38,10 @@ def slow_test_config(name: str, sim: physics.SimConfig):
     if name == "gait_material":
         return gait_material.Config(population=12, generations=30, swap_every=10, steps=400,
                                     sim=sim)
-    raise ValueError(f"--scheme must be gait_muscle or gait_material, got {name!r}")
+    if name == "developmental":
+        return developmental.Config(population=8, generations=8, iterations=6, max_tets=64,
+                                    steps=800, sim=sim)
+    raise ValueError(f"--scheme must be one of {SCHEME_NAMES}, got {name!r}")
 
 
 def parse_setting(text: str) -> tuple[int, float]:
@@ -82,8 +88,7 @@ def table_row(row: dict) -> str:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scheme", default="gait_material",
-                        choices=("gait_muscle", "gait_material"))
+    parser.add_argument("--scheme", default="gait_material", choices=SCHEME_NAMES)
     parser.add_argument("--settings", nargs="+", type=parse_setting,
                         default=[(8, 2.5), (16, 1.0)])
     parser.add_argument("--fail-on-inversion", action="store_true")
