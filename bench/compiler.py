@@ -30,11 +30,10 @@ def _cases(frames: int):
     import jax
     import jax.numpy as jnp
 
-    from bench.morphologies import SIZES
+    from bench.morphologies import padded_batch
     from softjax import gradient, physics
     from softjax import mesh as meshlib
     from softjax.coevo import gait_material, schemes
-    from softjax.mesh import box, pad, place_on_ground, stack
 
     cases = []
     for size in ("16x4x4", "8x2x2"):
@@ -48,12 +47,7 @@ def _cases(frames: int):
         cases.append((f"population: {size} x 40, simulate_population",
                       int(mesh.num_tets) * 40 * frames, population, (materials,)))
 
-    bodies = [place_on_ground(box(*n, cell=0.1), 0.05) for n in SIZES]
-    cap = lambda f: max(getattr(b, f).shape[0] for b in bodies)
-    colours = tuple(tuple(max(getattr(b, t).shape[i] for b in bodies) for i in (0, 1))
-                    for t in ("edge_colours", "tet_colours"))
-    meshes = stack([pad(b, cap("vertices"), cap("tets"), cap("edges"), cap("faces"),
-                        cap("ties"), colour_shapes=colours) for b in bodies])
+    bodies, meshes = padded_batch()
     material = physics.Material(1.0, 1.0, 0.5, 0.5)
     config = physics.SimConfig(substeps=4)
 

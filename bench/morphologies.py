@@ -29,22 +29,30 @@ SIZES = [(1, 1, 1), (2, 1, 1), (1, 2, 1), (2, 2, 1), (3, 1, 1), (1, 1, 2), (2, 1
          (3, 3, 1), (4, 2, 2)]
 
 
-def run(frames: int, repeats: int) -> list[dict]:
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    from softjax import physics
+def padded_batch():
+    """The `SIZES` blocks on the ground, and the same padded to one shape and stacked:
+    `(bodies, meshes)`."""
     from softjax.mesh import box, pad, place_on_ground, stack
 
-    config = physics.SimConfig(substeps=4)
-    material = physics.Material(1.0, 1.0, 0.5, 0.5)
     bodies = [place_on_ground(box(*n, cell=0.1), 0.05) for n in SIZES]
     cap = lambda f: max(getattr(b, f).shape[0] for b in bodies)
     colours = tuple(tuple(max(getattr(b, t).shape[i] for b in bodies) for i in (0, 1))
                     for t in ("edge_colours", "tet_colours"))
     meshes = stack([pad(b, cap("vertices"), cap("tets"), cap("edges"), cap("faces"),
                         cap("ties"), colour_shapes=colours) for b in bodies])
+    return bodies, meshes
+
+
+def run(frames: int, repeats: int) -> list[dict]:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from softjax import physics
+
+    config = physics.SimConfig(substeps=4)
+    material = physics.Material(1.0, 1.0, 0.5, 0.5)
+    bodies, meshes = padded_batch()
     different_tets = int(np.asarray(meshes.tet_mask).sum())
     padded_tets = int(np.prod(meshes.tet_mask.shape))  # tet slots: 16 x the largest body
     shared_mesh = bodies[-1]
