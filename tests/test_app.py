@@ -430,3 +430,18 @@ def test_paraview_series_round_trips_positions(tmp_path):
     back = meshio.read(written[1])
     np.testing.assert_allclose(back.points, frames[1][np.asarray(body.vertex_mask)], atol=1e-6)
     np.testing.assert_allclose(back.point_data["displacement"][:, 2], 0.01, atol=1e-6)
+
+
+def test_calibration_settings_and_configs_are_checked():
+    from experiments import calibration
+
+    assert calibration.parse_setting("16:1.0") == (16, 1.0)
+    for bad in ("16", "16:x", "a:1"):
+        with pytest.raises(Exception, match="substeps:muscle_force"):
+            calibration.parse_setting(bad)
+    sim = physics.SimConfig(substeps=32)
+    for name in calibration.SCHEME_NAMES:
+        config = calibration.slow_test_config(name, sim)
+        assert isinstance(config, SCHEMES[name].Config) and config.sim == sim
+    with pytest.raises(ValueError, match="nope"):
+        calibration.slow_test_config("nope", sim)
