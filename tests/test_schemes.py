@@ -552,3 +552,25 @@ def test_gait_material_refined_run_beats_plain_run_on_the_smoothed_objective():
     assert refined[-1]["best"] >= plain[-1]["best"], (
         [float(m["best"]) for m in plain], [float(m["best"]) for m in refined])
 
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [
+    "gait_muscle",
+    # At 16 substeps and 2.5 N, 2 of 4 gait_material runs held and 2 did not (RESULTS,
+    # "gait_material, the same check"); at 1 N all 4 held. Not strict: it passes on some runs.
+    pytest.param("gait_material", marks=pytest.mark.xfail(
+        reason="gait_material's 2.5 N gaits survive finer steps in 2 of 4 runs", strict=False)),
+])
+def test_evolved_gait_survives_finer_time_steps_at_the_default_sim(name):
+    # What the gait schemes' SIM was chosen for (RESULTS, "Which setting gives converged
+    # gaits"): the best robot of the slow test's run, replayed alone at 32 and 64 substeps,
+    # still covers at least a third of its evolved distance, and none of it fails.
+    from experiments import calibration
+
+    sim = SCHEMES[name].Config().sim
+    row = calibration.calibrate(name, sim.substeps, sim.muscle_force)
+    assert not row["replayed_failed"]
+    assert row["best_evolved"] > row["best_gen0"]
+    for n in calibration.REPLAY_SUBSTEPS:
+        assert row[f"at_{n}"] > row["replayed"] / 3, row
