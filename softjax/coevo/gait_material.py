@@ -66,13 +66,12 @@ MATERIAL_UPPER = np.array([hi for _, hi in physics.MATERIAL_BOUNDS.values()], np
 
 SIM = physics.SimConfig(substeps=16)
 """Gait-material's simulator settings: 16 substeps, where the physics default is 8. An
-evolved robot's distance in 400 steps, evolved at 8 substeps (0.27 m), was 0.64 m and 0.055 m
-when the same robot was replayed at 32 and 64 substeps; evolved at 16 (0.46 m), it was 0.40
-and 0.31 m (RESULTS.md, "Which setting gives converged gaits"; `python -m
-experiments.calibration` measures it). Its eight muscles are the hand-placed ones, which do
-not crush the body as gait-muscle's evolved attachments can, so they keep the default 2.5 N
-(at 1 N the replays scattered more: 0.09, 0.14, 0.07 m). It costs twice the rollout time of
-8 substeps."""
+evolved robot's distance in 400 steps, evolved at 8 substeps (0.18 m replayed), was 0.64 m
+and 0.055 m when the same robot was replayed at 32 and 64 substeps; evolved at 16 (0.46 m),
+it was 0.40 and 0.31 m. The muscles keep the default 2.5 N, chosen on that one run; over
+four runs, 2.5 N held at 64 substeps in 2 and 1 N in all 4 (RESULTS.md, "gait_material, the
+same check"; `python -m experiments.calibration` measures it), so 1 N is the likely next
+default. It costs twice the rollout time of 8 substeps."""
 
 # Incremented each time the generation function is traced (tests count recompilations).
 TRACES = {"count": 0}
