@@ -373,12 +373,14 @@ def test_gait_material_gradient_refinement_joins_the_population(gait_material_sm
     lo, hi = gait_material.MATERIAL_LOWER, gait_material.MATERIAL_UPPER
     assert np.all((after.materials >= lo) & (after.materials <= hi))
     # The GA's own (hard-wave) evaluation in generation k: the shared rows score as in the
-    # plain run, and the refined run's best is at least the plain run's (at this seed the
-    # refined gait elite beats the whole plain population by ~20 %).
+    # plain run, and the refined copies are evaluated like any other row (finite, and not
+    # the scores of the rows they replaced). Whether they also beat the plain run depends
+    # on the seed and the physics setting; the slow refined-vs-plain test measures that.
     gen, plain_gen = refined["history"][k], plain["history"][k]
     for field in ("gait_fitness", "material_fitness"):
         np.testing.assert_allclose(gen[field][: p - r], plain_gen[field][: p - r], rtol=1e-6)
-    assert gen["best"] >= plain_gen["best"], (gen["best"], plain_gen["best"])
+        assert np.all(np.isfinite(gen[field][p - r:]))
+        assert np.all(gen[field][p - r:] != plain_gen[field][p - r:])
 
 
 def test_developmental_iterations_and_elitism(runs):
@@ -555,13 +557,7 @@ def test_gait_material_refined_run_beats_plain_run_on_the_smoothed_objective():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [
-    "gait_muscle",
-    # At 16 substeps and 2.5 N, 2 of 4 gait_material runs held and 2 did not (RESULTS,
-    # "gait_material, the same check"); at 1 N all 4 held. Not strict: it passes on some runs.
-    pytest.param("gait_material", marks=pytest.mark.xfail(
-        reason="gait_material's 2.5 N gaits survive finer steps in 2 of 4 runs", strict=False)),
-])
+@pytest.mark.parametrize("name", ["gait_muscle", "gait_material"])
 def test_evolved_gait_survives_finer_time_steps_at_the_default_sim(name):
     # What the gait schemes' SIM was chosen for (RESULTS, "Which setting gives converged
     # gaits"): the best robot of the slow test's run, replayed alone at 32 and 64 substeps,

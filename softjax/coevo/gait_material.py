@@ -64,14 +64,14 @@ UNCOMPILED_FIELDS = ("generations", "end_resolution", "num_switches", "resolutio
 MATERIAL_LOWER = np.array([lo for lo, _ in physics.MATERIAL_BOUNDS.values()], np.float32)
 MATERIAL_UPPER = np.array([hi for _, hi in physics.MATERIAL_BOUNDS.values()], np.float32)
 
-SIM = physics.SimConfig(substeps=16)
-"""Gait-material's simulator settings: 16 substeps, where the physics default is 8. An
-evolved robot's distance in 400 steps, evolved at 8 substeps (0.18 m replayed), was 0.64 m
-and 0.055 m when the same robot was replayed at 32 and 64 substeps; evolved at 16 (0.46 m),
-it was 0.40 and 0.31 m. The muscles keep the default 2.5 N, chosen on that one run; over
-four runs, 2.5 N held at 64 substeps in 2 and 1 N in all 4 (RESULTS.md, "gait_material, the
-same check"; `python -m experiments.calibration` measures it), so 1 N is the likely next
-default. It costs twice the rollout time of 8 substeps."""
+SIM = physics.SimConfig(substeps=16, muscle_force=1.0)
+"""Gait-material's simulator settings: 16 substeps and 1 N muscles, as gait-muscle's
+(`gait_muscle.SIM`), where the physics defaults are 8 and 2.5 N. Evolved at 8 substeps, a
+robot's 400-step distance (0.18 m replayed) was 0.64 m and 0.055 m when the same robot was
+replayed at 32 and 64 substeps. At 16 substeps with 1 N, the evolved robot kept at least
+0.55x of its replayed distance at 32 and 64 substeps in each of 4 runs (seeds 1-3); with
+2.5 N, in only 2 of 4 (RESULTS.md, "gait_material, the same check"; `python -m
+experiments.calibration` measures it). It costs twice the rollout time of 8 substeps."""
 
 # Incremented each time the generation function is traced (tests count recompilations).
 TRACES = {"count": 0}
@@ -80,7 +80,7 @@ TRACES = {"count": 0}
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Gait-Material settings; defaults are the paper's where it gives them. `sim` defaults to
-    `SIM` (16 substeps).
+    `SIM` (16 substeps, 1 N muscles).
 
     Dynamic fields (`DYNAMIC`) are traced arguments of the compiled generation; changing
     them does not recompile.
