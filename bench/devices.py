@@ -59,6 +59,16 @@ def run_case(size: str, population: int, frames: int, repeats: int, substeps: in
     }
 
 
+def host_devices_env(n: int) -> dict:
+    """The environment for a child process that should see `n` forced host devices:
+    `os.environ` with the XLA flag added (on the CPU platform, for `n` > 1; else as is)."""
+    env = dict(os.environ)
+    if env.get("JAX_PLATFORMS", "cpu") == "cpu" and n > 1:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") +
+                            f" --xla_force_host_platform_device_count={n}").strip()
+    return env
+
+
 def table(rows: list[dict]) -> str:
     base = rows[0]["tet_frames_per_s"]
     lines = ["| devices | platform | cubes | bodies | frames | compile s | run s | tet-frames/s "
@@ -88,10 +98,7 @@ def main(argv=None) -> None:
         return
     rows = []
     for n in args.devices:
-        env = dict(os.environ)
-        if env.get("JAX_PLATFORMS", "cpu") == "cpu" and n > 1:
-            env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") +
-                                f" --xla_force_host_platform_device_count={n}").strip()
+        env = host_devices_env(n)
         cmd = [sys.executable, "-m", "bench.devices", "--case", "--size", args.size,
                "--population", str(args.population), "--frames", str(args.frames),
                "--repeats", str(args.repeats), "--substeps", str(args.substeps)]

@@ -43,6 +43,7 @@ import time
 from datetime import UTC, datetime
 from importlib import metadata
 
+from bench.devices import host_devices_env
 from bench.physics import run_case, write_section
 
 DT = 1.0 / 60.0
@@ -355,10 +356,7 @@ def run_subprocess(name: str, frames: int, repeats: int, timeout: float) -> dict
             "setting": SETTINGS[name]}
     cmd = [sys.executable, "-m", "bench.peers", "--case", name, "--frames", str(frames),
            "--repeats", str(repeats)]
-    env = dict(os.environ)
-    if name in HOST_DEVICES:
-        flag = f"--xla_force_host_platform_device_count={HOST_DEVICES[name]}"
-        env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {flag}".strip()
+    env = host_devices_env(HOST_DEVICES.get(name, 1))
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:

@@ -102,7 +102,7 @@ def scheme_sim(name: str, sim) -> physics.SimConfig:
     Raises:
         ValueError: a value the SimConfig rejects (its message names the field).
     """
-    base = SCHEMES[name].Config.__dataclass_fields__["sim"].default
+    base = SCHEMES[name].Config().sim
     values = sim if isinstance(sim, dict) else OmegaConf.to_container(sim, resolve=True)
     return dataclasses.replace(base, **{k: v for k, v in values.items() if v is not None})
 

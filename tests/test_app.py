@@ -31,7 +31,7 @@ from experiments import config as app_config
 from experiments import outputs, render
 from softjax import lsystem, physics
 from softjax import mesh as meshlib
-from softjax.coevo import SCHEMES, developmental, gait_material, gait_muscle
+from softjax.coevo import SCHEMES
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEME_NAMES = sorted(SCHEMES)
@@ -361,8 +361,7 @@ def test_paper_preset_has_the_papers_numbers(name, expected):
 
 def test_each_scheme_keeps_its_own_sim_unless_sim_is_set():
     # The gait schemes resolve their muscles with more substeps than grown bodies need.
-    want = {"gait_muscle": gait_muscle.Config().sim, "gait_material": gait_material.Config().sim,
-            "developmental": developmental.Config().sim}
+    want = {name: entry.Config().sim for name, entry in SCHEMES.items()}
     assert want["gait_muscle"].substeps != want["developmental"].substeps
     for name, sim in want.items():
         _, library = app_config.library_config(_compose(f"scheme={name}"))
@@ -380,7 +379,7 @@ def test_overrides_reach_the_library_config():
     assert (library.end_resolution, library.num_switches, library.population) == ("med", 2, 10)
     assert library.schedule.switch_generations == (5, 10)
     assert library.sim.substeps == 6 and library.schedule.stages == ("low", "medlow", "med")
-    assert library.sim.muscle_force == gait_material.Config().sim.muscle_force  # not set
+    assert library.sim.muscle_force == SCHEMES["gait_material"].Config().sim.muscle_force
     with pytest.raises(ValueError, match="mesh.resolution"):
         app_config.library_config(_compose("mesh.resolution=med"))  # developmental: grown
     with pytest.raises(ValueError, match="last resolution switch"):

@@ -423,8 +423,9 @@ def _write_result(title: str, lines: list[str]):
 
 @pytest.mark.slow
 def test_gait_muscle_symmetry_of_evolved_attachments():
-    config = gait_muscle.Config(population=16, generations_each=20, switch_every=10,
-                                steps=400)
+    from experiments.calibration import slow_test_config
+
+    config = slow_test_config("gait_muscle", gait_muscle.Config().sim)
     entry = SCHEMES["gait_muscle"]
     state, history = entry.run(jax.random.key(1), config)
     b = gait_muscle.body(config.resolution)
@@ -458,7 +459,9 @@ def test_gait_muscle_symmetry_of_evolved_attachments():
 
 @pytest.mark.slow
 def test_gait_material_evolved_vs_best_guess_material():
-    config = gait_material.Config(population=12, generations=30, swap_every=10, steps=400)
+    from experiments.calibration import slow_test_config
+
+    config = slow_test_config("gait_material", gait_material.Config().sim)
     entry = SCHEMES["gait_material"]
     state, history = entry.run(jax.random.key(1), config)
     mesh = gait_material.body("low")
