@@ -40,6 +40,7 @@ From the paper's unit-less PhysX parameters to physical ones (why, in brief):
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import jax
@@ -582,8 +583,8 @@ def _jacobi_edges(model: Model, x, edge_alpha, rows=None, cnt=None):
     w = model.inv_mass
     cnt = model.edge_count if cnt is None else cnt
     rows = model.mesh.edge_mask if rows is None else rows
-    idx = jnp.arange(model.mesh.edges.shape[0])
-    a, b, corr = _edge_corrections(model, x, idx, edge_alpha(idx), rows)
+    idx = _edge_order(model)
+    a, b, corr = _edge_corrections(model, x, idx, edge_alpha(idx), rows[idx])
     corr = corr * (model.config.omega / jnp.maximum(cnt[a], cnt[b]))[:, None, None]
     return x.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
 
@@ -628,23 +629,78 @@ def _ground_contact(model: Model, x, x_prev, friction):
     return jnp.concatenate([xy, jnp.where(contact, 0.0, z)[:, None]], axis=1)
 
 
+def _spread_rows(num_rows: int):
+    """The rows `0 .. num_rows - 1` in an order where neighbours are far apart: row
+    `i * s mod num_rows`, `s` coprime with `num_rows` near `0.618 num_rows` (static).
+
+    Edges are stored sorted by their first vertex, so a pass over them in storage order
+    scatters into one vertex many times in a row, and each add waits for the one before it:
+    a scatter of 327760 sorted rows of 3 floats took 3.0 ms against 0.7-0.95 ms shuffled, and
+    a developmental population (20 grown bodies of up to 4096 tets) ran 1.25-1.28x faster with
+    its full edge passes in this order (measured 2026-12-16, BENCHMARKS.md '## Row order')."""
+    step = max(1, round(num_rows * 0.6180339887))
+    while math.gcd(step, num_rows) != 1:
+        step += 1
+    return jnp.asarray(np.arange(num_rows, dtype=np.int64) * step % max(num_rows, 1),
+                       dtype=jnp.int32)
+
+
+def _edge_order(model: Model):
+    """The order the full passes visit the edge rows in: `_spread_rows`, within each body of
+    a disjoint mesh, so that a body's rows are summed in the same order as when it is
+    simulated alone (`simulate_bodies` then gives the numbers of `vmap(simulate)`)."""
+    num_edges, segments = model.mesh.edges.shape[0], model.segments
+    per_body = num_edges // segments
+    return (jnp.arange(segments, dtype=jnp.int32)[:, None] * per_body
+            + _spread_rows(per_body)[None]).reshape(-1)
+
+
+# `_damp` runs over the edges in chunks of this many rows when at least
+# `DAMP_CHUNK_MIN_BODIES` bodies share the mesh: the pass's intermediates (several
+# `[E, 3, P]` arrays, 1 MB each for 16x4x4 cubes and 40 bodies) then stay in the L1 and L2
+# caches. Measured 2026-12-16 (2-core Xeon, 5-9 interleaved repeats): 1.06-1.2x faster for
+# 16x4x4 cubes with 16 and 40 bodies and 8x2x2 with 40; 0.92x for 32x8x8 in batches of 8 and
+# 0.92-1.0x for one disjoint mesh (P = 1), which keep the single pass.
+DAMP_CHUNK_ROWS = 128
+DAMP_CHUNK_MIN_BODIES = 16
+
+
 def _damp(model: Model, x, v, rate, h):
     """Reduce each edge's relative velocity along the edge by a factor `exp(-rate h)`.
 
     Summed, not averaged, so each edge damps at the stated rate; scaled down only where the
     edges at a vertex would together remove more than its whole velocity. The scale is per
-    edge, so the impulses stay equal and opposite and momentum is kept."""
+    edge, so the impulses stay equal and opposite and momentum is kept. Every impulse is
+    computed from the velocities before the pass (Jacobi), however the rows are split."""
     e, w, cnt = model.mesh.edges, model.inv_mass, model.edge_count
-    a, b = e[:, 0], e[:, 1]
-    d = x[b] - x[a]
-    n = d / jnp.sqrt(jnp.sum(d * d, 1, keepdims=True) + 1e-20)
-    rel = jnp.sum((v[b] - v[a]) * n, 1)  # [E, P]
+    num_edges, bodies = e.shape[0], x.shape[-1]
     fraction = 1.0 - jnp.exp(-rate * h)  # [P]
-    k = fraction[None] * jnp.where(model.mesh.edge_mask[:, None], rel, 0.0)
-    k = k * _safe_div(1.0, w[a] + w[b])[:, None]
-    k = k / jnp.maximum(1.0, fraction[None] * jnp.maximum(cnt[a], cnt[b])[:, None])
-    corr = k[:, None] * n
-    return v.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+
+    def impulses(idx, valid):
+        a, b = e[idx, 0], e[idx, 1]
+        d = x[b] - x[a]
+        n = d / jnp.sqrt(jnp.sum(d * d, 1, keepdims=True) + 1e-20)
+        rel = jnp.sum((v[b] - v[a]) * n, 1)  # [R, P]
+        k = fraction[None] * jnp.where(valid[:, None], rel, 0.0)
+        k = k * _safe_div(1.0, w[a] + w[b])[:, None]
+        k = k / jnp.maximum(1.0, fraction[None] * jnp.maximum(cnt[a], cnt[b])[:, None])
+        return a, b, k[:, None] * n
+
+    def add(dv, a, b, corr):
+        return dv.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+
+    if bodies < DAMP_CHUNK_MIN_BODIES or num_edges <= DAMP_CHUNK_ROWS:
+        idx = _edge_order(model)
+        return add(v, *impulses(idx, model.mesh.edge_mask[idx]))
+    chunks = -(-num_edges // DAMP_CHUNK_ROWS)
+    table = jnp.arange(chunks * DAMP_CHUNK_ROWS, dtype=jnp.int32).reshape(chunks, -1)
+
+    def chunk(dv, idx):
+        inside = idx < num_edges
+        idx = jnp.minimum(idx, num_edges - 1)
+        return add(dv, *impulses(idx, inside & model.mesh.edge_mask[idx])), None
+
+    return v + jax.lax.scan(chunk, jnp.zeros_like(v), table)[0]
 
 
 def _stiffness_factor(model: Model, t):
