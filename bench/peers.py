@@ -14,7 +14,9 @@ E = 2.8e5 Pa, nu = 0.4, frames of 1/60 s. The peers:
   Gauss-Seidel, 4 substeps, float32): 16x4x4 x 40 bodies and 8x2x2 x 40 bodies, in one
   process on one XLA device (XLA runs this solver on about one thread); and 16x4x4 x 40
   split over 2 forced host devices (`bench.devices.run_case`, `sharding.map_population`),
-  which uses both cores as MuJoCo's `rollout` does with its 2 threads.
+  which uses both cores as MuJoCo's `rollout` does with its 2 threads; and 16x4x4 x 40 at 3
+  substeps, the fewest that keep the rest sag within 2 % and the volume within 1 %, on one
+  device and on two.
 
 Each case runs in its own process, so a crash, a hang or a missing package in one leaves
 the others standing; a peer that is not installed is reported as "not installed".
@@ -62,6 +64,11 @@ NEWTON_SUBSTEPS = 10
 NEWTON_ITERATIONS = 10
 NEWTON_DAMPING = 5e-4  # k_damp = this x k_mu, Pa s (the same time constant as MuJoCo's)
 SOFTJAX_SUBSTEPS = 4  # as bench/physics.py
+# The fewest substeps that keep the bounds on the 16x4x4 block (rest sag <= 2 %,
+# volume within 1 %): at 1000 frames 2 substeps sag 2.07 % (volume 98.30 %), 3 sag 1.30 %
+# (99.14 %), 4 sag 1.08 % (99.44 %) (measured 2026-12-16, `python -m bench.physics --case
+# 16x4x4 --population 1 --substeps N`).
+SOFTJAX_FEWEST_SUBSTEPS = 3
 
 # name: (peer, cubes, bodies)
 CASES = {
@@ -72,9 +79,14 @@ CASES = {
     "softjax-16x4x4-40": ("softjax", "16x4x4", 40),
     "softjax-8x2x2-40": ("softjax", "8x2x2", 40),
     "softjax-16x4x4-40-2dev": ("softjax", "16x4x4", 40),
+    "softjax-16x4x4-40-3sub": ("softjax", "16x4x4", 40),
+    "softjax-16x4x4-40-3sub-2dev": ("softjax", "16x4x4", 40),
 }
 # Cases run on N forced host devices (one per core; the flag is set in the case's process).
-HOST_DEVICES = {"softjax-16x4x4-40-2dev": 2}
+HOST_DEVICES = {"softjax-16x4x4-40-2dev": 2, "softjax-16x4x4-40-3sub-2dev": 2}
+# softjax cases at other than SOFTJAX_SUBSTEPS substeps a frame
+SUBSTEPS = {"softjax-16x4x4-40-3sub": SOFTJAX_FEWEST_SUBSTEPS,
+            "softjax-16x4x4-40-3sub-2dev": SOFTJAX_FEWEST_SUBSTEPS}
 PACKAGES = {"mujoco": "mujoco", "newton": "newton", "softjax": "jax"}
 SETTINGS = {
     "mujoco-16x4x4-1": f"flex, Euler, {MUJOCO_SUBSTEPS} substeps, `mj_step`, 1 thread",
@@ -90,6 +102,11 @@ SETTINGS = {
                         "`simulate_population`",
     "softjax-16x4x4-40-2dev": f"Gauss-Seidel, {SOFTJAX_SUBSTEPS} substeps, float32, "
                               "`simulate_population` split over 2 host devices (both cores)",
+    "softjax-16x4x4-40-3sub": f"Gauss-Seidel, {SOFTJAX_FEWEST_SUBSTEPS} substeps (the fewest "
+                              "within the sag and volume bounds), float32, `simulate_population`",
+    "softjax-16x4x4-40-3sub-2dev": f"Gauss-Seidel, {SOFTJAX_FEWEST_SUBSTEPS} substeps, "
+                                   "float32, `simulate_population` split over 2 host devices "
+                                   "(both cores)",
 }
 
 
@@ -296,7 +313,8 @@ def run_newton(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
 # ---------------------------------------------------------------------------------------
 # softjax
 
-def run_softjax(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
+def run_softjax(cubes: str, bodies: int, frames: int, repeats: int,
+                substeps: int = SOFTJAX_SUBSTEPS) -> dict:
     import jax
     import numpy as np
 
@@ -306,14 +324,14 @@ def run_softjax(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
     if jax.device_count() > 1:  # a HOST_DEVICES case: the bodies split over the devices
         from bench.devices import run_case as run_split
 
-        row = run_split(cubes, bodies, frames, repeats, SOFTJAX_SUBSTEPS)
+        row = run_split(cubes, bodies, frames, repeats, substeps)
     else:
-        row = run_case(cubes, bodies, frames, repeats, SOFTJAX_SUBSTEPS)
+        row = run_case(cubes, bodies, frames, repeats, substeps)
     # run_case keeps its final positions to itself: one more (untimed) rollout of body 0 for
     # the rest sag as defined here, on bench/physics.py's scene
     nx, ny, nz = (int(n) for n in cubes.split("x"))
     mesh = translate(box(nx, ny, nz, cell=CELL), [0.0, 0.0, DROP])
-    config = physics.SimConfig(substeps=SOFTJAX_SUBSTEPS, young_max=YOUNG, poisson=POISSON,
+    config = physics.SimConfig(substeps=substeps, young_max=YOUNG, poisson=POISSON,
                                density=DENSITY)
     material = physics.Material(1.0, 1.0, FRICTION, 0.5)
     out = compiler.jit(lambda m: physics.simulate(m, material, frames, config=config))(mesh)
@@ -321,7 +339,7 @@ def run_softjax(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
     rest = np.asarray(mesh.vertices, np.float64)[np.asarray(mesh.vertex_mask)]
     tets = np.asarray(mesh.tets)[np.asarray(mesh.tet_mask)]
     return {"warmup_s": row["compile_s"], "run_s": row["run_s"], "tets": row["tets"],
-            "substeps": SOFTJAX_SUBSTEPS,
+            "substeps": substeps,
             "failed": row["failed"], "peak_rss_mb": row.get("peak_rss_mb"),
             "devices": jax.device_count(),
             **rest_measures(rest, final, tets, nz * CELL)}
@@ -340,7 +358,8 @@ def run_one(name: str, frames: int, repeats: int) -> dict:
         return {**row, "status": f"not installed ({e})"}
     import softjax.mesh  # noqa: F401  (the scene's builder: its import is not the peer's warm-up)
 
-    out = RUNNERS[peer](cubes, bodies, frames, repeats)
+    extra = {"substeps": SUBSTEPS[name]} if name in SUBSTEPS else {}
+    out = RUNNERS[peer](cubes, bodies, frames, repeats, **extra)
     row.update(out)
     row["tet_frames_per_s"] = row["tets"] * bodies * frames / row["run_s"]
     row["status"] = "ok"
@@ -453,7 +472,8 @@ def ratio_table(rows) -> str:
         if r["status"] != "ok":
             lines.append(f"| {r['cubes']} x {r['bodies']} | {r['status']} | | | | |")
             continue
-        where = f", {HOST_DEVICES[r['case']]} devices" if r["case"] in HOST_DEVICES else ""
+        where = f", {SUBSTEPS[r['case']]} substeps" if r["case"] in SUBSTEPS else ""
+        where += f", {HOST_DEVICES[r['case']]} devices" if r["case"] in HOST_DEVICES else ""
         cells = [f"{r['cubes']} x {r['bodies']}{where}", f"{r['tet_frames_per_s']:.3g}"]
         for b in (best, best_newton):
             if b is None:
