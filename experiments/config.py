@@ -199,6 +199,13 @@ class DevicesConf:
             lists every host's devices.
         coordinator_address, num_processes, process_id: passed to
             `jax.distributed.initialize`; None = detected from the cluster (SLURM, ...).
+        cpu_devices: on a CPU, split the host into this many XLA devices, which run their
+            shares of a population side by side (XLA runs the solver on about one core per
+            device); whether it pays depends on the bodies each device gets (README, "Scale
+            out": 2.2x a generation for the developmental quick run on 2 cores, no gain for
+            gait-material's 12 caterpillars). Results agree with one device to float32
+            rounding, not bit for bit, so a run resumed with another value may evolve
+            differently. None = one device. CPU backends only: with a GPU it raises.
     """
 
     count: int | None = None
@@ -206,6 +213,7 @@ class DevicesConf:
     coordinator_address: str | None = None
     num_processes: int | None = None
     process_id: int | None = None
+    cpu_devices: int | None = None
 
 
 EXPERIMENTS = ("none", "resolution_scaling", "dev_iterations", "dev_trajectory")

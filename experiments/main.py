@@ -382,13 +382,43 @@ def export_best(job: Job, state, best: dict, folder: Path) -> dict:
 
 
 # -------------------------------------------------------------------- entry point
+def split_cpu(count) -> None:
+    """Make the CPU backend `count` XLA devices (`devices.cpu_devices`); None: leave it.
+
+    Must run before JAX starts a backend (the app's start-up does); raises `ValueError`
+    for a bad count or once a backend exists with another count."""
+    import jax
+
+    if count is None:
+        return
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ValueError(f"devices.cpu_devices={count!r}: expected a positive int (one XLA "
+                         f"device per core, e.g. 2 on a 2-core laptop) or null for one")
+    try:
+        jax.config.update("jax_num_cpu_devices", count)
+    except RuntimeError as e:
+        have = len(jax.devices("cpu"))
+        if have != count:
+            raise ValueError(f"devices.cpu_devices={count}: JAX already started its CPU "
+                             f"backend with {have} device(s); set it before any JAX "
+                             f"operation runs") from e
+
+
 def setup_devices(devices) -> None:
-    """Join a multi-host run if asked, then choose the devices populations use."""
+    """Split the CPU if asked, join a multi-host run if asked, then choose the devices
+    populations use."""
+    import jax
+
     from softjax import sharding
 
+    split_cpu(devices.cpu_devices)
     if devices.distributed:
         sharding.initialize_distributed(devices.coordinator_address, devices.num_processes,
                                         devices.process_id)
+    if devices.cpu_devices is not None and jax.default_backend() != "cpu":
+        raise ValueError(f"devices.cpu_devices={devices.cpu_devices} splits a CPU backend, "
+                         f"but the default backend is {jax.default_backend()!r}; leave it "
+                         f"null there")
     used = sharding.use_devices(devices.count)
     if len(used) > 1:
         log.info("populations are spread over %d %s devices", len(used), used[0].platform)

@@ -372,6 +372,35 @@ def test_each_scheme_keeps_its_own_sim_unless_sim_is_set():
         app_config.library_config(_compose("sim.substeps=0"))
 
 
+def test_cpu_devices_split_the_host_before_jax_starts():
+    # A fresh process: the split must come before JAX starts its backend.
+    script = ("from experiments import config, main\n"
+              "main.setup_devices(config.DevicesConf(cpu_devices=2))\n"
+              "import jax\n"
+              "from softjax import sharding\n"
+              "print(len(jax.devices('cpu')), len(sharding.use_devices(None)))\n")
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["2", "2"]
+
+
+@pytest.mark.parametrize("count, message", [
+    (0, "devices.cpu_devices=0: expected a positive int"),
+    (True, "devices.cpu_devices=True: expected a positive int"),
+    ("more", "devices.cpu_devices=(?P<n>\\d+): JAX already started its CPU backend with "
+             "(?P<have>\\d+) device"),
+])
+def test_cpu_devices_bad_value_or_too_late_is_refused(count, message):
+    import jax
+
+    from experiments import main
+
+    have = len(jax.devices("cpu"))  # this test process's backend exists now
+    with pytest.raises(ValueError, match=message):
+        main.split_cpu(have + 1 if count == "more" else count)
+
+
 def test_overrides_reach_the_library_config():
     _, library = app_config.library_config(_compose(
         "scheme=gait_material", "mesh.resolution=med", "mesh.switches=2", "mesh.switch_every=5",
