@@ -212,6 +212,40 @@ def test_vmap_equals_separate_calls_and_population_path():
     assert float(jnp.abs(population.positions[0] - population.positions[3]).max()) > 1e-3
 
 
+def test_chunked_damping_equals_one_pass():
+    """Where 16 or more bodies share a mesh the damping pass runs over chunks of edges (the
+    last one partial); `vmap(simulate)` (one body wide) takes the single pass. Same numbers."""
+    mesh = block(4, 2, 2, lift=0.05)
+    n = physics.DAMP_CHUNK_MIN_BODIES
+    num_edges = mesh.edges.shape[0]
+    assert num_edges > physics.DAMP_CHUNK_ROWS and num_edges % physics.DAMP_CHUNK_ROWS
+    values = jnp.linspace(0.0, 1.0, n)
+    mats = physics.Material(volume_stiffness=0.4 + 0.6 * values,
+                            stretching_stiffness=jnp.full(n, 0.5), friction=jnp.full(n, 0.8),
+                            damping=values)
+    v0 = jnp.zeros((n, 3)).at[:, 2].set(-1.0)  # a hard landing: the damping has work to do
+    chunked = jax.jit(lambda m: physics.simulate_population(mesh, m, 30,
+                                                            initial_velocity=v0))(mats)
+    plain = jax.jit(jax.vmap(lambda m, v: physics.simulate(mesh, m, 30, initial_velocity=v)))(
+        mats, v0)
+    np.testing.assert_allclose(chunked.positions, plain.positions, atol=1e-5)
+    np.testing.assert_allclose(chunked.velocities, plain.velocities, atol=1e-3)
+    # the damping differs between the bodies and changes the motion (not a vacuous check)
+    assert float(jnp.abs(plain.velocities[0] - plain.velocities[-1]).max()) > 1e-2
+
+
+def test_stride_order_is_a_permutation_that_separates_an_edges_neighbours():
+    for n in (0, 1, 2, 7, 128, 1992):
+        np.testing.assert_array_equal(np.sort(np.asarray(physics._spread_rows(n))),
+                                      np.arange(n))
+    first = np.asarray(block(16, 4, 4).edges)[:, 0]
+    order = np.asarray(physics._spread_rows(first.size))
+    # stored sorted by the first vertex, consecutive edges mostly share it; in the stride
+    # order (what the full passes scatter in) they never do here
+    assert np.mean(first[1:] == first[:-1]) > 0.5
+    assert not np.any(first[order][1:] == first[order][:-1])
+
+
 def test_population_in_batches_equals_one_batch():
     """A population run in batches (padded with copies of body 0 to whole batches) gives each
     body what one batch of all of them gives: per-body materials, muscles and initial
