@@ -23,7 +23,7 @@ import os
 import time
 from datetime import date
 
-from bench.physics import machine, standard_scene, versions, write_section
+from bench.physics import machine, median_times_alternating, standard_scene, versions, write_section
 
 
 def _cases(frames: int):
@@ -89,13 +89,8 @@ def run(frames: int, repeats: int) -> list[dict]:
         a, b = (jax.tree.leaves(fns[k][2]) for k in ("jax.jit", "compiler.jit"))
         diff = max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
                    for x, y in zip(a, b, strict=True))
-        times = {k: [] for k in fns}
-        for _ in range(repeats):
-            for kind, (f, _, _) in fns.items():
-                t0 = time.perf_counter()
-                jax.block_until_ready(f(*args))
-                times[kind].append(time.perf_counter() - t0)
-        med = {k: float(np.median(v)) for k, v in times.items()}
+        med = median_times_alternating({k: v[0] for k, v in fns.items()}, *args,
+                                       repeats=repeats)
         rows.append({"case": name, "work": work, "first": {k: v[1] for k, v in fns.items()},
                      "run": med, "speedup": med["jax.jit"] / med["compiler.jit"],
                      "max_diff": diff})

@@ -49,6 +49,21 @@ def time_jitted(fn, *args, repeats: int):
     return compile_s, float(np.median(times)), out
 
 
+def median_times_alternating(fns: dict, *args, repeats: int) -> dict:
+    """Run each of the (compiled) `fns` on `args` in turn, `repeats` rounds, so that the
+    shared machine's drift falls on all of them alike: `{name: median run s}`."""
+    import jax
+    import numpy as np
+
+    times = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(*args))
+            times[k].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
 def standard_scene(size: str, substeps: int):
     """The standard scene's block of `size` ("16x4x4") cubes lifted 0.1 m, and its
     `SimConfig`: `(mesh, config, height_m)`."""
