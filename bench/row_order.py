@@ -30,21 +30,20 @@ import argparse
 import contextlib
 import dataclasses
 import os
-import time
 from datetime import date
 
-from bench.physics import machine, standard_scene, versions, write_section
+from bench.physics import machine, median_times_alternating, standard_scene, versions, write_section
 
 
 @contextlib.contextmanager
 def storage_order():
     """The solver with its edge passes in storage order and damping in one pass."""
-    import jax.numpy as jnp
+    import numpy as np
 
     from softjax import physics
 
     saved = physics._spread_rows, physics.DAMP_CHUNK_MIN_BODIES
-    physics._spread_rows = lambda n: jnp.arange(n, dtype=jnp.int32)
+    physics._spread_rows = lambda n: np.arange(n, dtype=np.int32)
     physics.DAMP_CHUNK_MIN_BODIES = 1 << 30
     try:
         yield
@@ -85,7 +84,6 @@ def _cases():
 
 
 def run(repeats: int) -> list[dict]:
-    import jax
     import numpy as np
 
     from softjax import compiler
@@ -100,13 +98,7 @@ def run(repeats: int) -> list[dict]:
         compiled["as shipped"] = compiler.jit(lambda a: fn(a)).lower(arg).compile()
         outs = {k: np.asarray(c(arg)) for k, c in compiled.items()}
         diff = float(np.nanmax(np.abs(outs["as shipped"] - outs["storage order, one pass"])))
-        times = {k: [] for k in compiled}
-        for _ in range(repeats):
-            for k, c in compiled.items():
-                t0 = time.perf_counter()
-                jax.block_until_ready(c(arg))
-                times[k].append(time.perf_counter() - t0)
-        med = {k: float(np.median(v)) for k, v in times.items()}
+        med = median_times_alternating(compiled, arg, repeats=repeats)
         rows.append({"case": name, "work": work, "run": med, "max_diff": diff,
                      "speedup": med["storage order, one pass"] / med["as shipped"]})
         print(f"{name}: {med['storage order, one pass']:.3f} s -> {med['as shipped']:.3f} s, "

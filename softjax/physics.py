@@ -631,7 +631,8 @@ def _ground_contact(model: Model, x, x_prev, friction):
 
 def _spread_rows(num_rows: int):
     """The rows `0 .. num_rows - 1` in an order where neighbours are far apart: row
-    `i * s mod num_rows`, `s` coprime with `num_rows` near `0.618 num_rows` (static).
+    `i * s mod num_rows`, `s` coprime with `num_rows` near `0.618 num_rows` (a host table,
+    `i32[num_rows]`, a constant of the compiled pass).
 
     Edges are stored sorted by their first vertex, so a pass over them in storage order
     scatters into one vertex many times in a row, and each add waits for the one before it:
@@ -641,8 +642,7 @@ def _spread_rows(num_rows: int):
     step = max(1, round(num_rows * 0.6180339887))
     while math.gcd(step, num_rows) != 1:
         step += 1
-    return jnp.asarray(np.arange(num_rows, dtype=np.int64) * step % max(num_rows, 1),
-                       dtype=jnp.int32)
+    return (np.arange(num_rows, dtype=np.int64) * step % max(num_rows, 1)).astype(np.int32)
 
 
 def _edge_order(model: Model):
@@ -651,7 +651,7 @@ def _edge_order(model: Model):
     simulated alone (`simulate_bodies` then gives the numbers of `vmap(simulate)`)."""
     num_edges, segments = model.mesh.edges.shape[0], model.segments
     per_body = num_edges // segments
-    return (jnp.arange(segments, dtype=jnp.int32)[:, None] * per_body
+    return (np.arange(segments, dtype=np.int32)[:, None] * per_body
             + _spread_rows(per_body)[None]).reshape(-1)
 
 
