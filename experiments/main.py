@@ -389,11 +389,11 @@ def split_cpu(count) -> None:
     for a bad count or once a backend exists with another count."""
     import jax
 
+    from softjax.coevo import schemes
+
     if count is None:
         return
-    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-        raise ValueError(f"devices.cpu_devices={count!r}: expected a positive int (one XLA "
-                         f"device per core, e.g. 2 on a 2-core laptop) or null for one")
+    schemes.check_positive_int("devices.cpu_devices", count)
     try:
         jax.config.update("jax_num_cpu_devices", count)
     except RuntimeError as e:

@@ -386,8 +386,8 @@ def test_cpu_devices_split_the_host_before_jax_starts():
 
 
 @pytest.mark.parametrize("count, message", [
-    (0, "devices.cpu_devices=0: expected a positive int"),
-    (True, "devices.cpu_devices=True: expected a positive int"),
+    (0, "devices.cpu_devices must be an int >= 1, got 0"),
+    (True, "devices.cpu_devices must be an int >= 1, got True"),
     ("more", "devices.cpu_devices=(?P<n>\\d+): JAX already started its CPU backend with "
              "(?P<have>\\d+) device"),
 ])
