@@ -554,13 +554,19 @@ def _colour_pass(table, x, body):
     return jax.lax.scan(colour, x, table)[0]
 
 
+def _add_pairs(x, w, a, b, corr):
+    """Add `w[a] corr` at the ends `a` and `-w[b] corr` at the ends `b` of edge rows (equal
+    and opposite before the inverse masses): `x` `[V, 3, P]`, `corr` `[R, 3, P]`."""
+    return x.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+
+
 def _gs_edges(model: Model, x, edge_alpha, reverse=False):
     w = model.inv_mass
 
     def body(x, idx, valid):
         a, b, corr = _edge_corrections(model, x, idx, edge_alpha(idx),
                                        valid & model.mesh.edge_mask[idx])
-        return x.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+        return _add_pairs(x, w, a, b, corr)
 
     return _colour_pass(_ordered(model.mesh.edge_colours, reverse), x, body)
 
@@ -586,7 +592,7 @@ def _jacobi_edges(model: Model, x, edge_alpha, rows=None, cnt=None):
     idx = _edge_order(model)
     a, b, corr = _edge_corrections(model, x, idx, edge_alpha(idx), rows[idx])
     corr = corr * (model.config.omega / jnp.maximum(cnt[a], cnt[b]))[:, None, None]
-    return x.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
+    return _add_pairs(x, w, a, b, corr)
 
 
 def _jacobi_volumes(model: Model, x, volume_alpha, rows=None, cnt=None):
@@ -686,19 +692,16 @@ def _damp(model: Model, x, v, rate, h):
         k = k / jnp.maximum(1.0, fraction[None] * jnp.maximum(cnt[a], cnt[b])[:, None])
         return a, b, k[:, None] * n
 
-    def add(dv, a, b, corr):
-        return dv.at[a].add(w[a][:, None, None] * corr).at[b].add(-w[b][:, None, None] * corr)
-
     if bodies < DAMP_CHUNK_MIN_BODIES or num_edges <= DAMP_CHUNK_ROWS:
         idx = _edge_order(model)
-        return add(v, *impulses(idx, model.mesh.edge_mask[idx]))
+        return _add_pairs(v, w, *impulses(idx, model.mesh.edge_mask[idx]))
     chunks = -(-num_edges // DAMP_CHUNK_ROWS)
     table = jnp.arange(chunks * DAMP_CHUNK_ROWS, dtype=jnp.int32).reshape(chunks, -1)
 
     def chunk(dv, idx):
         inside = idx < num_edges
         idx = jnp.minimum(idx, num_edges - 1)
-        return add(dv, *impulses(idx, inside & model.mesh.edge_mask[idx])), None
+        return _add_pairs(dv, w, *impulses(idx, inside & model.mesh.edge_mask[idx])), None
 
     return v + jax.lax.scan(chunk, jnp.zeros_like(v), table)[0]
 
