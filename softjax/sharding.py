@@ -29,6 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from softjax.physics.layout import pad_with_first, padded_size
+
 AXIS = "population"
 
 log = logging.getLogger(__name__)
@@ -80,25 +82,12 @@ def population_mesh() -> Mesh:
     return Mesh(np.array(population_devices()), (AXIS,))
 
 
-def padded_size(size: int, num_devices: int) -> int:
-    """The smallest multiple of `num_devices` that holds `size` members."""
-    return -(-size // num_devices) * num_devices
-
-
 def _leading(tree) -> int:
     sizes = {np.shape(x)[0] if np.ndim(x) else None for x in jax.tree.leaves(tree)}
     if len(sizes) != 1 or None in sizes:
         raise ValueError(f"map_population needs every argument to carry the population on "
                          f"its leading axis, one size for all; got leading sizes {sizes}")
     return sizes.pop()
-
-
-def pad_with_first(x, pad: int):
-    """`x` with `pad` copies of its first member appended along the leading axis (padding
-    that can be cut off again: every member is a real one)."""
-    if pad == 0:
-        return x
-    return jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)], axis=0)
 
 
 def map_population(fn, *args):

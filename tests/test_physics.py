@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from softjax import physics
+from softjax.physics import solver, statics
 from softjax.mesh import translate
 from softjax.mesh.shapes import box
 
@@ -48,19 +49,6 @@ def test_block_dropped_comes_to_rest():
     assert vol == pytest.approx(1.0, abs=0.02)
 
 
-def test_jacobi_fallback_comes_to_rest():
-    # Averaged Jacobi converges more slowly than the coloured solver, so it is softer at equal
-    # substeps; it must still settle on the ground without losing the body.
-    mesh = block(4, 4, 4, lift=0.1)
-    config = physics.SimConfig(solver="jacobi", substeps=16)
-    r = sim(mesh, physics.Material(1.0, 1.0, 0.5, 1.0), 180, config=config)
-    x = np.asarray(r.positions)
-    assert speeds(r).max() < 0.01
-    assert x[:, 2].min() > -1e-3
-    vol = float(physics.volume(mesh, r.positions) / physics.volume(mesh))
-    assert vol == pytest.approx(1.0, abs=0.05)
-
-
 def _rest_sag_and_volume(mesh, config, steps=180):
     r = sim(mesh, physics.Material(1.0, 1.0, 0.5, 1.0), steps, config=config)
     z = np.asarray(r.positions)[:, 2]
@@ -89,8 +77,8 @@ def test_hybrid_solves_the_rows_an_overflowed_colouring_missed():
     assert bool(overflow) and missing > 0.2 * int(mesh.num_tets)
     sag_full, vol_full = _rest_sag_and_volume(mesh, physics.SimConfig(solver="gauss_seidel"))
     sag_hybrid, vol_hybrid = _rest_sag_and_volume(partial, physics.SimConfig(solver="hybrid"))
-    sag_jacobi, _ = _rest_sag_and_volume(mesh, physics.SimConfig(solver="jacobi"))
-    assert sag_full < sag_hybrid < sag_jacobi
+    # the averaged rows are softer, but the coloured majority keeps the block near its sag
+    assert sag_full < sag_hybrid < 1.5 * sag_full
     assert vol_hybrid == pytest.approx(1.0, abs=0.02)
     # With a single colour almost every row is missing: Gauss-Seidel alone then holds the
     # block up by a few independent rows only and it slumps; the hybrid pass holds it.
@@ -104,18 +92,75 @@ def test_hybrid_solves_the_rows_an_overflowed_colouring_missed():
     assert slump[0] > 3 * slump[1]
 
 
-def test_converged_sag_matches_continuum_elasticity():
-    # With many substeps the solver converges, and the self-weight sag of an elastic column is
-    # rho g H / (2 E) (uniaxial, lateral expansion free): our mapping of stiffness to a
-    # modulus is physical, not just monotone.
-    mesh = block(4, 4, 4)
-    config = physics.SimConfig(substeps=32)
-    for s in (1.0, 0.8):
-        r = sim(mesh, physics.Material(s, s, 1.0, 1.0), 240, config=config)
-        z = np.asarray(r.positions)[:, 2]
-        sag = 1.0 - (z.max() - z.min()) / 0.4
-        expected = 1000.0 * G * 0.4 / (2 * float(physics.young_modulus(s, config)))
-        assert sag == pytest.approx(expected, rel=0.3)
+def column(cell=0.05):
+    """A 0.2 x 0.2 x 0.4 m column (a thinner one of stiffness 0.8 buckles under its own
+    weight, as the continuum says it must: its critical height is 0.35 m at 0.1 m wide)."""
+    n = round(0.2 / cell)
+    return block(n, n, 2 * n, cell=cell)
+
+
+def rest_sag(mesh, stiffness, config=physics.SimConfig(), steps=240, height=0.4):
+    """Relative shortening of a body left to settle under its own weight (mean of the last
+    second, so a remaining ripple averages out)."""
+    r = sim(mesh, physics.Material(stiffness, stiffness, 0.8, 1.0), steps, config=config,
+            record_every=6)
+    frames = np.asarray(r.frames)[-10:, :, 2]
+    assert not bool(r.failed)
+    return float(np.mean(1.0 - (frames.max(1) - frames.min(1)) / height))
+
+
+def continuum_sag(stiffness, config=physics.SimConfig(), height=0.4):
+    """A free elastic column's self-weight shortening, rho g H / (2 E)."""
+    return config.density * config.gravity * height / (2 * float(physics.young_modulus(
+        stiffness, config)))
+
+
+@pytest.mark.parametrize("stiffness", [1.0, 0.8])
+def test_column_rests_where_the_static_equilibrium_is(stiffness):
+    # The material is a continuum (neo-Hookean tets), not calibrated springs. At the default
+    # substeps the column settles where the direct minimisation of its energy puts it
+    # (statics.rest_shape, base held by friction); that equilibrium with its base free to
+    # slide is the free column's rho g H / 2E; and the paper's 0.8 is markedly softer than 1.
+    mesh, material = column(), physics.Material(stiffness, stiffness, 0.8, 1.0)
+    sag = rest_sag(mesh, stiffness)
+    stuck = 1.0 - np.ptp(statics.rest_shape(mesh, material, base="stuck")[:, 2]) / 0.4
+    sliding = 1.0 - np.ptp(statics.rest_shape(mesh, material, base="sliding")[:, 2]) / 0.4
+    assert sag == pytest.approx(stuck, rel=0.1)
+    assert sliding == pytest.approx(continuum_sag(stiffness), rel=0.1)
+    assert stuck < sliding  # the grip of the ground stiffens the base
+
+
+def test_sag_does_not_depend_on_the_mesh():
+    coarse = rest_sag(column(0.1), 0.8)
+    fine = rest_sag(column(0.05), 0.8)
+    assert fine == pytest.approx(coarse, rel=0.1)
+
+
+@pytest.mark.parametrize("solver", ["auto", "hybrid"])
+def test_sag_agrees_with_four_times_the_substeps(solver):
+    # float64: at 4x the substeps float32 round-off makes a resting body jitter (measured).
+    # "hybrid" here colours the mesh in jit (another colouring, another sweep order).
+    with jax.enable_x64(True):
+        mesh = block(4, 4, 4, cell=0.1)
+        mesh = dataclasses.replace(mesh, vertices=mesh.vertices.astype(jnp.float64))
+        if solver == "hybrid":
+            mesh = dataclasses.replace(mesh, tet_colours=None, edge_colours=None)
+        base = physics.SimConfig()
+        sags = [rest_sag(mesh, 1.0, dataclasses.replace(base, substeps=n))
+                for n in (base.substeps, 4 * base.substeps)]
+    assert sags[0] == pytest.approx(sags[1], rel=0.1)
+
+
+def test_jacobi_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match="softer"):
+        physics.SimConfig(solver="jacobi")
+
+
+def test_stiffness_cycle_visibly_changes_the_shape():
+    # The developmental scheme moves bodies by cycling stiffness between 1 and 0.8: the
+    # sag must change by a few per cent of strain, or a grown body cannot move.
+    stiff, soft = rest_sag(column(0.1), 1.0), rest_sag(column(0.1), 0.8)
+    assert soft - stiff > 0.015
 
 
 def test_softer_material_sags_more():
@@ -212,34 +257,12 @@ def test_vmap_equals_separate_calls_and_population_path():
     assert float(jnp.abs(population.positions[0] - population.positions[3]).max()) > 1e-3
 
 
-def test_chunked_damping_equals_one_pass():
-    """Where 16 or more bodies share a mesh the damping pass runs over chunks of edges (the
-    last one partial); `vmap(simulate)` (one body wide) takes the single pass. Same numbers."""
-    mesh = block(4, 2, 2, lift=0.05)
-    n = physics.DAMP_CHUNK_MIN_BODIES
-    num_edges = mesh.edges.shape[0]
-    assert num_edges > physics.DAMP_CHUNK_ROWS and num_edges % physics.DAMP_CHUNK_ROWS
-    values = jnp.linspace(0.0, 1.0, n)
-    mats = physics.Material(volume_stiffness=0.4 + 0.6 * values,
-                            stretching_stiffness=jnp.full(n, 0.5), friction=jnp.full(n, 0.8),
-                            damping=values)
-    v0 = jnp.zeros((n, 3)).at[:, 2].set(-1.0)  # a hard landing: the damping has work to do
-    chunked = jax.jit(lambda m: physics.simulate_population(mesh, m, 30,
-                                                            initial_velocity=v0))(mats)
-    plain = jax.jit(jax.vmap(lambda m, v: physics.simulate(mesh, m, 30, initial_velocity=v)))(
-        mats, v0)
-    np.testing.assert_allclose(chunked.positions, plain.positions, atol=1e-5)
-    np.testing.assert_allclose(chunked.velocities, plain.velocities, atol=1e-3)
-    # the damping differs between the bodies and changes the motion (not a vacuous check)
-    assert float(jnp.abs(plain.velocities[0] - plain.velocities[-1]).max()) > 1e-2
-
-
 def test_stride_order_is_a_permutation_that_separates_an_edges_neighbours():
     for n in (0, 1, 2, 7, 128, 1992):
-        np.testing.assert_array_equal(np.sort(np.asarray(physics._spread_rows(n))),
+        np.testing.assert_array_equal(np.sort(np.asarray(solver.spread_rows(n))),
                                       np.arange(n))
     first = np.asarray(block(16, 4, 4).edges)[:, 0]
-    order = np.asarray(physics._spread_rows(first.size))
+    order = np.asarray(solver.spread_rows(first.size))
     # stored sorted by the first vertex, consecutive edges mostly share it; in the stride
     # order (what the full passes scatter in) they never do here
     assert np.mean(first[1:] == first[:-1]) > 0.5
@@ -267,7 +290,8 @@ def test_population_in_batches_equals_one_batch():
     for name in ("centroid", "positions", "velocities", "frames"):
         a, b = getattr(whole, name), getattr(batched, name)
         assert a.shape == b.shape and a.shape[0] == n
-        np.testing.assert_allclose(b, a, atol=2e-5 if name != "velocities" else 2e-3)
+        # float rounding differs with the batch width; friction's thresholds amplify it
+        np.testing.assert_allclose(b, a, atol=1e-4 if name != "velocities" else 5e-3)
     np.testing.assert_array_equal(batched.failed, whole.failed)
     # the bodies differ, so a mix-up of batches would show
     assert float(jnp.abs(whole.centroid[0, -1] - whole.centroid[-1, -1]).max()) > 1e-2
@@ -400,7 +424,9 @@ def _check_phase_gradient():
     grad = jax.jit(jax.grad(displacement))
     for phase in (5.0, 13.0):
         p = jnp.float64(phase)
-        fd = (f(p + 0.002) - f(p - 0.002)) / 0.004  # the contact makes it wiggly: small steps
+        # the contact makes it wiggly: small steps (FD at 2e-2, 2e-3, 2e-4 converges on the
+        # gradient: 6.6e-7, 8.5e-7, 9.07e-7 against 9.07e-7 at phase 5)
+        fd = (f(p + 2e-4) - f(p - 2e-4)) / 4e-4
         assert abs(float(fd)) > 0  # the phase matters
         assert float(grad(p)) == pytest.approx(float(fd), rel=0.05)
 
@@ -425,7 +451,7 @@ def test_bad_input_raises_naming_the_argument():
     with pytest.raises(ValueError, match="initial_velocity"):
         physics.simulate(mesh, physics.Material(), 5, initial_velocity=np.zeros((2, 2)))
     uncoloured = dataclasses.replace(mesh, edge_colours=None, tet_colours=None)
-    with pytest.raises(ValueError, match="gauss_seidel"):
+    with pytest.raises(ValueError, match="tet_colours"):
         physics.simulate(uncoloured, physics.Material(), 5,
                          config=physics.SimConfig(solver="gauss_seidel"))
 

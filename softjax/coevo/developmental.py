@@ -110,9 +110,8 @@ class Config:
                              f"of {self.population}")
         if self.sim.solver == "gauss_seidel":
             raise ValueError("sim.solver='gauss_seidel' cannot simulate grown bodies: their "
-                             "colourings (made in jit) can miss rows; use 'auto' or 'jacobi' "
-                             "(averaged Jacobi), or 'hybrid' (Gauss-Seidel with a Jacobi pass "
-                             "for the missed rows)")
+                             "colourings (made in jit) can miss rows; use 'auto' or 'hybrid' "
+                             "(Gauss-Seidel with a Jacobi pass for the missed rows)")
         window = self.fitness_window
         if not isinstance(window, int) or window < 1 or window % 2 == 0:
             raise ValueError(f"fitness_window must be a positive odd int, got {window!r}")
@@ -233,27 +232,18 @@ def stage_iterations(iterations, stages: int):
 
 
 def body_sim(config: Config) -> physics.SimConfig:
-    """The simulator settings grown bodies are rolled out with: `config.sim`, its solver
-    "auto" meaning averaged Jacobi (grown bodies carry no colouring).
-
-    `sim.solver="hybrid"` colours each grown body in `jit` and runs Gauss-Seidel with a Jacobi
-    pass for the rows a colouring missed (`physics.SimConfig.solver`). It is stiffer, and
-    stiffness cycling then moves bodies far less: on 8 random 6-iteration genomes (64 tets,
-    800 steps) the best scored 0.08 cm against 1.17 cm under Jacobi (measured 2026-12-14).
-    The paper's grown bodies travelled tens of centimetres, so Jacobi, the softer of the
-    two, stays the default until the stiffness mapping is recalibrated for the coloured
-    solver."""
-    if config.sim.solver == "auto":
-        return dataclasses.replace(config.sim, solver="jacobi")
+    """The simulator settings grown bodies are rolled out with: `config.sim`. Its solver
+    "auto" colours each grown body in `jit` (`physics.layout.resolve_solver`) and runs
+    Gauss-Seidel, with averaged Jacobi only for tets a colouring missed ("hybrid")."""
     return config.sim
 
 
 def colour_bodies(meshes, config: Config):
-    """Graph colourings of a stacked batch of grown meshes (jittable) for the hybrid solver;
-    unchanged for Jacobi (which needs none)."""
-    if body_sim(config).solver != "hybrid":
+    """A stacked batch of grown meshes with their tet colourings (jittable), as the solver
+    colours them: each body alone. Meshes that carry one are returned unchanged."""
+    if meshes.tet_colours is not None:
         return meshes
-    return jax.vmap(lambda m: colouring.with_colouring(m)[0])(meshes)
+    return jax.vmap(lambda m: colouring.with_colouring(m, colour_edges=False)[0])(meshes)
 
 
 def simulate_grown(meshes, config: Config, num_steps: int | None = None,

@@ -1,0 +1,52 @@
+"""XPBD simulation of tetrahedral soft bodies: pure functions, jit-compiled and vmappable.
+
+A continuum material (stable neo-Hookean constraints per tet, Macklin & Müller 2021)
+integrated with XPBD (Macklin, Müller, Chentanez 2016) in small substeps (Macklin et al.
+2019), projected by graph-coloured Gauss-Seidel, with implicit Kelvin-Voigt damping once a
+frame. One module per stage, in the style of MJX's `_src`:
+
+* `types`: the pytrees (`Material`, `Muscles`, `StiffnessCycle`, `SimConfig`, `Model`,
+  `SimState`, `Rollout`);
+* `material`: the paper's unit-less stiffnesses to moduli;
+* `constraints`: the neo-Hookean tet constraints and their 2 x 2 XPBD step;
+* `solver`: `step`, and the Gauss-Seidel passes (Jacobi for rows a colouring missed);
+* `contact`: the ground with Coulomb friction, and hanging-node ties;
+* `actuation`: muscles' square waves and the stiffness cycle;
+* `layout`: `init`, and `simulate`, `simulate_population`, `simulate_bodies`.
+
+The physics and its parameter mapping are written down in `docs/physics.md`.
+"""
+
+from softjax.physics.actuation import smooth_square_wave, square_wave
+from softjax.physics.layout import (
+    BATCH_STATE_BYTES,
+    centroid,
+    disjoint_union,
+    init,
+    population_batch,
+    simulate,
+    simulate_bodies,
+    simulate_population,
+    volume,
+)
+from softjax.physics.material import moduli, neo_hookean_parameters, young_modulus
+from softjax.physics.solver import step
+from softjax.physics.types import (
+    MATERIAL_BOUNDS,
+    SOLVERS,
+    Material,
+    Model,
+    Muscles,
+    Rollout,
+    SimConfig,
+    SimState,
+    StiffnessCycle,
+)
+
+__all__ = [
+    "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "SOLVERS", "Material", "Model", "Muscles",
+    "Rollout", "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union",
+    "init", "moduli", "neo_hookean_parameters", "population_batch", "simulate",
+    "simulate_bodies", "simulate_population", "smooth_square_wave", "square_wave", "step",
+    "volume", "young_modulus",
+]

@@ -1,0 +1,56 @@
+"""What drives a body: the muscles' square waves (gait schemes) and the stiffness cycle
+(developmental)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from softjax.physics.types import Model
+
+
+def square_wave(t, period, phase, duty):
+    """1.0 while a muscle fires at step `t`, else 0.0 (hard edges)."""
+    u = jnp.mod(t - phase, period)
+    return ((t >= phase) & (u < duty * period)).astype(jnp.result_type(float))
+
+
+def smooth_square_wave(t, period, phase, duty, temperature):
+    """A sigmoid-smoothed square wave, differentiable in period, phase and duty.
+
+    `cos(2 pi (u - duty/2)) > cos(pi duty)` holds exactly while the phase fraction `u` lies in
+    `(0, duty)`, so a sigmoid of the difference is a periodic, everywhere-smooth square wave
+    whose edges are about `temperature` steps wide; a second sigmoid delays the first edge.
+    """
+    u = (t - phase) / period
+    gap = jnp.cos(2 * jnp.pi * (u - duty / 2)) - jnp.cos(jnp.pi * duty)
+    # the slope of `gap` at an edge is 2 pi sin(pi duty) / period per step
+    slope = 2 * jnp.pi * jnp.maximum(jnp.sin(jnp.pi * duty), 1e-3) / period
+    on = jax.nn.sigmoid(gap / (slope * temperature))
+    return on * jax.nn.sigmoid((t - phase) / temperature + 2.0)
+
+
+def stiffness_factor(model: Model, t):
+    """The stiffness cycle's factor at step `t`: 1, or `cycle.low` in a period's second half."""
+    if model.cycle is None:
+        return 1.0
+    in_low = jnp.mod(t, model.cycle.period) >= model.cycle.period / 2
+    return jnp.where(in_low, model.cycle.low, 1.0)
+
+
+def muscle_accelerations(model: Model, x, t):
+    """Equal and opposite forces along the line between each firing muscle's two vertices,
+    as accelerations `[V, 3, P]` (held for the frame: muscles switch per step, as in PhysX)."""
+    m, cfg = model.muscles, model.config
+    if cfg.smooth_wave:
+        on = smooth_square_wave(t, m.period, m.phase, m.duty, cfg.wave_temperature)
+    else:
+        on = square_wave(t, m.period, m.phase, m.duty)
+    on = on * m.active  # [M, P]
+    body = jnp.arange(x.shape[-1])[None, :]
+    a, b = m.pairs[:, 0], m.pairs[:, 1]  # [M, P]
+    d = x[b, :, body] - x[a, :, body]  # [M, P, 3]
+    u = d / jnp.sqrt(jnp.sum(d * d, -1, keepdims=True) + 1e-12)
+    f = (cfg.muscle_force * on)[..., None] * u
+    force = jnp.zeros_like(x).at[a, :, body].add(f).at[b, :, body].add(-f)
+    return force * model.inv_mass[:, None, None]

@@ -1,0 +1,86 @@
+"""The material's constraints: two per tet, from the stable neo-Hookean energy.
+
+For a tet with rest edge matrix `D_m` and deformation gradient `F = D_s D_m^-1`
+(Macklin & Müller 2021, *A Constraint-based Formulation of Stable Neo-Hookean Materials*):
+
+* deviatoric `C_D = sqrt(tr F^T F)`, compliance `1 / (mu V0)`;
+* hydrostatic `C_H = det F - gamma`, `gamma = 1 + mu / lam`, compliance `1 / (lam V0)`.
+
+Their energies sum to `V0 psi` with `psi` the stable neo-Hookean density, a continuum
+material: the same body meshed finer is the same body. The two constraints of a tet are
+solved together (a 2 x 2 system per tet) with XPBD's compliance. Every array is
+`[rows, ..., P]`, the population innermost.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from softjax.physics.types import Model
+
+
+def cross(a, b):
+    """Cross product over axis 1 of `[..., 3, P]` arrays."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    return jnp.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+
+
+def rest_inverse(vertices, tets):
+    """`D_m^-1` of every tet, `[T, 3, 3]` (identity for degenerate, i.e. padded, rows)."""
+    p = vertices[tets]
+    dm = jnp.swapaxes(p[:, 1:] - p[:, :1], 1, 2)  # columns are the rest edges from vertex 0
+    det = jnp.linalg.det(dm)
+    ok = jnp.abs(det) > 1e-18
+    dm = jnp.where(ok[:, None, None], dm, jnp.eye(3, dtype=dm.dtype))
+    return jnp.linalg.inv(dm)
+
+
+def tet_terms(model: Model, x, idx, gamma):
+    """The constraint values `c` `[W, 2, P]` and their gradients `g` `[W, 2, 4, 3, P]` for
+    the tet rows `idx`; `gamma` `[P]` is the hydrostatic rest offset."""
+    t = model.mesh.tets[idx]
+    p = x[t]  # [W, 4, 3, P]
+    ds = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
+    dmi = model.rest_inverse[idx]  # [W, k, j]
+    # F[i, j] = sum_k ds[k, i] Dm^-1[k, j], written as broadcasts (no small dot kernels)
+    f = jnp.sum(ds[:, :, :, None, :] * dmi[:, :, None, :, None], 1)  # [W, i, j, P]
+    cols = [f[:, :, j] for j in range(3)]  # [W, 3, P] each
+    cof = jnp.stack([cross(cols[1], cols[2]), cross(cols[2], cols[0]),
+                     cross(cols[0], cols[1])], axis=2)  # d det F / dF, [W, i, j, P]
+    det = jnp.sum(cols[0] * cof[:, :, 0], 1)  # [W, P]
+    cd = jnp.sqrt(jnp.sum(f * f, (1, 2)) + 1e-12)
+    dd = f / cd[:, None, None]
+    # dC/dx_k (k = 1..3) = sum_j dC/dF[i, j] Dm^-1[k, j]; vertex 0 takes minus their sum
+    grad = lambda dcdf: jnp.sum(dcdf[:, None, :, :, :] * dmi[:, :, None, :, None], 3)
+    g = jnp.stack([grad(dd), grad(cof)], 1)  # [W, 2, 3, 3, P]
+    g = jnp.concatenate([-jnp.sum(g, 2, keepdims=True), g], 2)  # [W, 2, 4, 3, P]
+    c = jnp.stack([cd, det - gamma[None]], 1)  # [W, 2, P]
+    return t, c, g
+
+
+def displacement(model: Model, t, g, lam):
+    """The positions' change `W grad C^T lam`, `[W, 4, 3, P]`, of multipliers `lam`
+    `[W, 2, P]`."""
+    w = model.inv_mass[t][:, :, None, None]  # [W, 4, 1, 1]
+    return w * (g[:, 0] * lam[:, 0, None, None] + g[:, 1] * lam[:, 1, None, None])
+
+
+def multiplier_step(model: Model, t, g, c, stiff, valid):
+    """The XPBD step of the multipliers of one pass's tets, a 2 x 2 solve per tet:
+    `[G + A] dlam = -c` with `G = grad C W grad C^T` and `A = diag(1 / stiff)`.
+
+    `stiff` `[W, 2, P]` is the constraints' stiffness times `V0 h^2` (the inverse of XPBD's
+    alpha tilde); the system is written multiplied through by `diag(stiff)`, so padded rows
+    (stiff 0) give 0, not 0 / 0. Returns `dlam` `[W, 2, P]`."""
+    w = model.inv_mass[t][:, None, :, None, None]  # [W, 1, 4, 1, 1]
+    wg = w * g
+    gram = lambda a, b: jnp.sum(wg[:, a] * g[:, b], (1, 2))  # [W, P]
+    g00, g01, g11 = gram(0, 0), gram(0, 1), gram(1, 1)
+    k0, k1 = stiff[:, 0], stiff[:, 1]
+    r0, r1 = k0 * c[:, 0], k1 * c[:, 1]
+    n00, n01, n10, n11 = 1.0 + k0 * g00, k0 * g01, k1 * g01, 1.0 + k1 * g11
+    det = n00 * n11 - n01 * n10  # >= 1: G is positive semi-definite
+    d0 = -(n11 * r0 - n01 * r1) / det
+    d1 = -(n00 * r1 - n10 * r0) / det
+    return jnp.where(valid[:, None, None], jnp.stack([d0, d1], 1), 0.0)

@@ -1,0 +1,449 @@
+"""How bodies are laid out for the solver, and the public entry points.
+
+`init` builds the `Model` and `SimState` of `P` bodies sharing one mesh (population
+innermost); `simulate` runs one body, `simulate_population` a population sharing a mesh
+(in cache-sized batches), `simulate_bodies` differently shaped bodies as one disjoint mesh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from softjax.mesh.colouring import uncoloured_rows, with_colouring
+from softjax.mesh.tetmesh import TetMesh
+from softjax.physics.constraints import rest_inverse
+from softjax.physics.solver import step
+from softjax.physics.types import (
+    MATERIAL_BOUNDS,
+    Material,
+    Model,
+    Muscles,
+    Rollout,
+    SimConfig,
+    SimState,
+    StiffnessCycle,
+)
+from softjax.physics.validate import check_mesh, check_muscles, check_steps
+
+
+def padded_size(size: int, multiple: int) -> int:
+    """The smallest multiple of `multiple` that holds `size` members."""
+    return -(-size // multiple) * multiple
+
+
+def pad_with_first(x, pad: int):
+    """`x` with `pad` copies of its first member appended along the leading axis (padding
+    that can be cut off again: every member is a real one)."""
+    if pad == 0:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)], axis=0)
+
+
+def rows_at_vertex(rows, weight, num_vertices: int):
+    """How many of the (weighted, 0/1) constraint `rows` touch each vertex, at least 1: the
+    Jacobi averaging counts. `rows` `i32[R, k]`, `weight` `f[R]` -> `f[num_vertices]`."""
+    per_row = jnp.broadcast_to(weight[:, None], rows.shape)
+    return jnp.maximum(jnp.zeros(num_vertices, weight.dtype).at[rows].add(per_row), 1.0)
+
+
+def resolve_solver(mesh: TetMesh, config: SimConfig) -> tuple[TetMesh, SimConfig]:
+    """The mesh and config a body is simulated with: "auto" becomes "gauss_seidel" for a
+    mesh with a tet colouring, else the mesh is coloured here (jittable) and runs "hybrid"."""
+    if config.solver == "auto":
+        if mesh.tet_colours is not None:
+            return mesh, dataclasses.replace(config, solver="gauss_seidel")
+        config = dataclasses.replace(config, solver="hybrid")
+    if mesh.tet_colours is None:
+        if config.solver == "gauss_seidel":
+            raise ValueError("SimConfig.solver='gauss_seidel' needs a mesh with tet_colours "
+                             "(TetMesh.build or mesh.colouring.with_colouring derive them); "
+                             "use 'auto' or 'hybrid', which colour it")
+        mesh = with_colouring(mesh, colour_edges=False)[0]
+    return mesh, config
+
+
+def init(
+    mesh: TetMesh,
+    material: Material,
+    muscles: Muscles | None = None,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    initial_velocity=None,
+    num_bodies: int = 1,
+    segments: int = 1,
+) -> tuple[Model, SimState]:
+    """Build the model and the initial state of `num_bodies` bodies sharing `mesh`.
+
+    The static tables (masses, rest shapes, Jacobi counts) are built here, once.
+
+    Args:
+        mesh: one (possibly padded) TetMesh, already placed where it should start, at rest.
+        material: `Material` with scalar leaves or leaves `f[num_bodies]`.
+        muscles: optional `Muscles`; leaves `[M]`/pairs `[M, 2]` (shared) or with a leading
+            `num_bodies` axis.
+        stiffness_cycle: optional `StiffnessCycle`.
+        config: `SimConfig`.
+        initial_velocity: optional, m/s: `f[3]`, `f[V, 3]` (shared), or `f[P, 3]`,
+            `f[P, V, 3]` with `P = num_bodies` (by number of dimensions: 1, 2 shared, 3).
+        num_bodies: population size `P` (static).
+        segments: > 1 when `mesh` is that many disjoint bodies of equal size laid end to end
+            (`disjoint_union`, with `num_bodies` 1): centroids and failure flags are then
+            per body (static).
+    """
+    check_mesh(mesh)
+    mesh, config = resolve_solver(mesh, config)
+    x = mesh.vertices
+    dtype = x.dtype
+    vmask = mesh.vertex_mask.astype(dtype)
+    tmask = mesh.tet_mask.astype(dtype)
+    num_v = x.shape[0]
+    p = num_bodies
+
+    pos = x[mesh.tets]
+    vol = jnp.linalg.det(pos[:, 1:] - pos[:, :1]) / 6.0 * tmask
+    mass = jnp.zeros(num_v, dtype).at[mesh.tets].add(
+        jnp.broadcast_to((config.density * vol / 4.0)[:, None], mesh.tets.shape))
+    inv_mass = jnp.where(mass > 0, 1.0 / jnp.where(mass > 0, mass, 1.0), 0.0) * vmask
+
+    material = Material(*(jnp.broadcast_to(jnp.asarray(getattr(material, n), dtype), (p,))
+                          for n in MATERIAL_BOUNDS))
+    if muscles is not None:
+        if muscles.pairs.ndim == 2:
+            muscles = jax.tree.map(lambda a: jnp.broadcast_to(a, (p,) + a.shape), muscles)
+        elif muscles.pairs.shape[0] != p:
+            raise ValueError(f"muscles have a leading axis of {muscles.pairs.shape[0]} bodies, "
+                             f"expected {p}")
+        # bodies innermost, like the positions
+        muscles = Muscles(
+            pairs=jnp.moveaxis(muscles.pairs, 0, -1),
+            period=jnp.asarray(muscles.period, dtype).T, phase=jnp.asarray(muscles.phase, dtype).T,
+            duty=jnp.asarray(muscles.duty, dtype).T, active=muscles.active.T)
+
+    tet_count = rows_at_vertex(mesh.tets, tmask, num_v)
+    jacobi_rows = uncoloured_rows(mesh.tet_colours, mesh.tet_mask)
+    jacobi_count = rows_at_vertex(mesh.tets, jacobi_rows.astype(dtype), num_v)
+    model = Model(mesh=mesh, inv_mass=inv_mass, mass=mass, rest_volume=vol,
+                  rest_inverse=rest_inverse(x, mesh.tets).astype(dtype), tet_count=tet_count,
+                  tie_count=rows_at_vertex(mesh.ties, mesh.tie_mask.astype(dtype), num_v),
+                  jacobi_rows=jacobi_rows, jacobi_count=jacobi_count,
+                  material=material, muscles=muscles, cycle=stiffness_cycle, config=config,
+                  segments=segments)
+    positions = jnp.broadcast_to(x[:, :, None], (num_v, 3, p))
+    v = jnp.zeros((num_v, 3, p), dtype)
+    if initial_velocity is not None:
+        iv = jnp.asarray(initial_velocity, dtype)
+        if iv.ndim == 1:
+            iv = iv[None, :, None]
+        elif iv.ndim == 2 and iv.shape == (num_v, 3):
+            iv = iv[:, :, None]
+        elif iv.ndim == 2 and iv.shape == (p, 3):
+            iv = iv.T[None]
+        elif iv.ndim == 3 and iv.shape == (p, num_v, 3):
+            iv = jnp.moveaxis(iv, 0, -1)
+        else:
+            raise ValueError(f"initial_velocity has shape {iv.shape}; expected (3,), "
+                             f"({num_v}, 3), ({p}, 3) or ({p}, {num_v}, 3)")
+        v = v + iv
+    v = v * vmask[:, None, None]
+    state = SimState(positions=positions, velocities=v, step=jnp.zeros((), jnp.int32),
+                     failed=jnp.zeros((segments if segments > 1 else p,), bool))
+    return model, state
+
+
+def centroid(model: Model, positions):
+    """Mass-weighted centroid of the real vertices, `[P, 3]` (m); of each body of a disjoint
+    mesh, `[segments, 3]`, when `model.segments > 1`."""
+    m = model.mass
+    if model.segments > 1:
+        s = model.segments
+        m = m.reshape(s, -1)
+        x = positions[..., 0].reshape(s, -1, 3)
+        return jnp.einsum("sv,svc->sc", m, x) / jnp.maximum(jnp.sum(m, 1), 1e-12)[:, None]
+    return (jnp.einsum("v,vcp->pc", m, positions) / jnp.maximum(jnp.sum(m), 1e-12))
+
+
+def _rollout(model: Model, state: SimState, num_steps: int, record_every: int | None):
+    c0 = centroid(model, state.positions)
+
+    def one(state, _):
+        state = step(model, state)
+        return state, centroid(model, state.positions)
+
+    frames = None
+    if record_every is None:
+        state, cs = jax.lax.scan(one, state, None, length=num_steps)
+    else:
+        num_frames = num_steps // record_every
+
+        def chunk(state, _):
+            state, cs = jax.lax.scan(one, state, None, length=record_every)
+            return state, (cs, state.positions)
+
+        x0 = state.positions
+        state, (cs, frames) = jax.lax.scan(chunk, state, None, length=num_frames)
+        cs = cs.reshape((-1,) + cs.shape[2:])
+        frames = jnp.concatenate([x0[None], frames], 0)  # [F, V, 3, P]
+        rest = num_steps - num_frames * record_every
+        if rest:
+            state, cs_rest = jax.lax.scan(one, state, None, length=rest)
+            cs = jnp.concatenate([cs, cs_rest], 0)
+    centroids = jnp.concatenate([c0[None], cs], 0)  # [S + 1, P, 3]
+    return Rollout(
+        centroid=jnp.moveaxis(centroids, 1, 0),
+        positions=jnp.moveaxis(state.positions, -1, 0),
+        velocities=jnp.moveaxis(state.velocities, -1, 0),
+        failed=state.failed,
+        frames=None if frames is None else jnp.moveaxis(frames, -1, 0),
+    )
+
+
+def disjoint_union(meshes: TetMesh) -> TetMesh:
+    """One mesh holding the `B` meshes of a stacked batch (leading axis `B`, one padded
+    shape) side by side: body `b`'s vertex `i` is vertex `b * V + i`; its rows come after
+    body `b - 1`'s. Colour tables are merged colour by colour (bodies share no vertex, so
+    one colour of every body is still one parallel pass). Jittable."""
+    b, v = meshes.vertices.shape[:2]
+    offset = lambda rows, size: (rows + (jnp.arange(b) * size).reshape((b,) + (1,) *
+                                                                        (rows.ndim - 1)))
+    flat = lambda a: a.reshape((-1,) + a.shape[2:])
+
+    def table(t, rows):
+        if t is None:
+            return None
+        t = jnp.where(t >= 0, offset(t, rows), -1)  # [B, C, W]
+        return jnp.swapaxes(t, 0, 1).reshape(t.shape[1], -1)
+
+    return TetMesh(
+        vertices=flat(meshes.vertices), tets=flat(offset(meshes.tets, v)),
+        vertex_mask=flat(meshes.vertex_mask), tet_mask=flat(meshes.tet_mask),
+        edges=flat(offset(meshes.edges, v)), edge_mask=flat(meshes.edge_mask),
+        faces=flat(offset(meshes.faces, v)), face_mask=flat(meshes.face_mask),
+        ties=flat(offset(meshes.ties, v)), tie_mask=flat(meshes.tie_mask),
+        edge_colours=table(meshes.edge_colours, meshes.edges.shape[1]),
+        tet_colours=table(meshes.tet_colours, meshes.tets.shape[1]))
+
+
+def simulate_bodies(
+    meshes: TetMesh,
+    material: Material,
+    num_steps: int,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    record_every: int | None = None,
+) -> Rollout:
+    """Simulate `B` differently shaped bodies (a stacked batch of padded meshes of one
+    shape, e.g. grown bodies) with one material; returns a `Rollout` with leading axis `B`.
+
+    The same numbers as `jax.vmap(simulate, in_axes=(0, None, None))` (to float rounding),
+    much faster: the bodies are laid side by side as one disjoint mesh
+    (`disjoint_union`), so every gather and scatter indexes one array instead of a batch
+    of them (a batched scatter is 10-20x slower on XLA CPU, measured). Each body keeps its
+    own centroid and failure flag: a body that fails is frozen alone.
+
+    Args:
+        meshes: a stacked `TetMesh` (leaves with a leading axis `B`), placed where they
+            start (each body by itself; they never touch, whatever their positions).
+        material: `Material` with scalar leaves, shared.
+        num_steps, stiffness_cycle, config, record_every: as for `simulate`.
+    """
+    check_steps(num_steps, record_every)
+    if meshes.vertices.ndim != 3:
+        raise ValueError(f"simulate_bodies takes a stacked batch of meshes (vertices "
+                         f"[B, V, 3]), got vertices of shape {meshes.vertices.shape}")
+    for n in MATERIAL_BOUNDS:
+        if jnp.ndim(getattr(material, n)) != 0:
+            raise ValueError(f"simulate_bodies shares one material: material.{n} must be a "
+                             f"scalar, got shape {jnp.shape(getattr(material, n))}")
+    b, v = meshes.vertices.shape[:2]
+    if meshes.tet_colours is None and config.solver != "gauss_seidel":
+        # each body alone (the tables' shapes then do not depend on the batch)
+        meshes = jax.vmap(lambda m: with_colouring(m, colour_edges=False)[0])(meshes)
+    model, state = init(disjoint_union(meshes), material, None, stiffness_cycle, config,
+                        segments=b)
+    state = dataclasses.replace(state, failed=jnp.zeros((b,), bool))
+    out = _rollout(model, state, num_steps, record_every)
+    per_body = lambda a: a.reshape((b, v) + a.shape[1:])  # [B V, 3] -> [B, V, 3]
+    return out._replace(
+        positions=per_body(out.positions[0]), velocities=per_body(out.velocities[0]),
+        frames=None if out.frames is None else jnp.moveaxis(
+            out.frames[0].reshape((-1, b, v, 3)), 1, 0))
+
+
+def simulate_population(
+    mesh: TetMesh,
+    material: Material,
+    num_steps: int,
+    muscles: Muscles | None = None,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    initial_velocity=None,
+    record_every: int | None = None,
+    num_bodies: int | None = None,
+    batch_size: int | None = None,
+) -> Rollout:
+    """Simulate a population of bodies that share one mesh, the population innermost.
+
+    The same result as `jax.vmap(simulate)` over materials and muscles (tested), laid out so
+    that it runs several times faster on a CPU. The population size is taken from the
+    material's or the muscles' leading axis (or `num_bodies`).
+
+    Args:
+        mesh: the shared (unbatched) TetMesh.
+        material: `Material` with leaves `f[P]` (or scalars, shared).
+        num_steps: frames to simulate (static).
+        muscles: optional `Muscles` with leaves `[P, M]`, pairs `[P, M, 2]` (or unbatched).
+        stiffness_cycle, config, initial_velocity, record_every: as in `simulate`.
+        batch_size: bodies simulated at once (static); None picks `population_batch`, which
+            keeps a batch's state within the L2 cache. The numbers do not depend on it.
+
+    Returns:
+        A `Rollout` whose fields have a leading axis `P`.
+    """
+    check_steps(num_steps, record_every)
+    if num_bodies is None:
+        sizes = [jnp.shape(getattr(material, n))[0] for n in MATERIAL_BOUNDS
+                 if jnp.ndim(getattr(material, n))]
+        if muscles is not None and muscles.pairs.ndim == 3:
+            sizes.append(muscles.pairs.shape[0])
+        if not sizes:
+            raise ValueError("simulate_population: give batched materials or muscles, or "
+                             "num_bodies")
+        if len(set(sizes)) != 1:
+            raise ValueError(f"simulate_population: population sizes disagree: {sizes}")
+        num_bodies = sizes[0]
+    if muscles is not None:
+        check_muscles(muscles, mesh, batched=muscles.pairs.ndim == 3)
+    if batch_size is None:
+        batch_size = population_batch(mesh, num_bodies, mesh.vertices.dtype)
+    elif not isinstance(batch_size, int | np.integer) or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive int or None (automatic), got "
+                         f"{batch_size!r}")
+
+    def run(count, material, muscles, initial_velocity):
+        model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity,
+                            num_bodies=count)
+        return _rollout(model, state, num_steps, record_every)
+
+    if batch_size >= num_bodies:
+        return run(num_bodies, material, muscles, initial_velocity)
+    return _in_batches(run, (material, muscles, initial_velocity), _batched_leaves(
+        material, muscles, initial_velocity, num_bodies, mesh.vertices.shape[0]),
+        num_bodies, int(batch_size))
+
+
+# Where the arrays one substep reads and writes (x, v and x before the substep, 3 x V x 3 x P
+# floats) outgrow a core's L2 cache (2 MiB here), throughput per tet falls, by 1.5-2x at 4x
+# the cache (bench/scaling.py, BENCHMARKS.md '## Scaling'). Larger populations run in batches
+# whose state stays under this budget, one after another.
+BATCH_STATE_BYTES = 1 << 20
+
+
+def population_batch(mesh: TetMesh, num_bodies: int, dtype=jnp.float32) -> int:
+    """How many bodies of `mesh` `simulate_population` simulates at once: all of them while
+    their state fits `BATCH_STATE_BYTES`, else equal batches (a multiple of 8 bodies, the
+    CPU's vector width in floats) that do."""
+    per_body = 3 * mesh.vertices.shape[0] * 3 * jnp.dtype(dtype).itemsize
+    largest = max(8, BATCH_STATE_BYTES // per_body // 8 * 8)
+    if num_bodies <= largest:
+        return num_bodies
+    batches = padded_size(num_bodies, largest) // largest
+    return padded_size(padded_size(num_bodies, batches) // batches, 8)
+
+
+def _batched_leaves(material, muscles, initial_velocity, num_bodies: int, num_vertices: int):
+    """Which leaves of `(material, muscles, initial_velocity)` carry the population axis (the
+    same reading of shapes as `init`)."""
+    mat = Material(*(jnp.ndim(getattr(material, n)) == 1 for n in MATERIAL_BOUNDS))
+    mus = None if muscles is None else jax.tree.map(lambda _: muscles.pairs.ndim == 3, muscles)
+    iv = None
+    if initial_velocity is not None:
+        shape = jnp.shape(initial_velocity)
+        iv = len(shape) == 3 or (len(shape) == 2 and shape != (num_vertices, 3))
+    return mat, mus, iv
+
+
+def _in_batches(run, inputs, batched, num_bodies: int, batch: int) -> Rollout:
+    """`run(batch, *inputs)` over the population in batches of `batch` bodies, one after another
+    (`lax.map`): the population is padded with copies of body 0 to whole batches, and the
+    padding is cut from the results."""
+    total = padded_size(num_bodies, batch)
+    num = total // batch
+
+    def split(leaf, is_batched):
+        if not is_batched:
+            return None
+        leaf = pad_with_first(jnp.asarray(leaf), total - num_bodies)
+        return leaf.reshape((num, batch) + leaf.shape[1:])
+
+    parts = jax.tree.map(split, inputs, batched)
+    shared = jax.tree.map(lambda leaf, b: None if b else leaf, inputs, batched)
+
+    def one(part):
+        merged = jax.tree.map(lambda s, q, b: q if b else s, shared, part, batched,
+                              is_leaf=lambda a: a is None)
+        return run(batch, *merged)
+
+    out = jax.lax.map(one, parts)
+    return jax.tree.map(lambda a: a.reshape((total,) + a.shape[2:])[:num_bodies], out)
+
+
+def simulate(
+    mesh: TetMesh,
+    material: Material,
+    num_steps: int,
+    muscles: Muscles | None = None,
+    stiffness_cycle: StiffnessCycle | None = None,
+    config: SimConfig = SimConfig(),
+    initial_velocity=None,
+    record_every: int | None = None,
+) -> Rollout:
+    """Simulate one robot for `num_steps` frames; returns centroids and the final state.
+
+    Pure, jittable, differentiable and vmappable (over meshes of one padded shape, materials,
+    muscles). Memory does not grow with `num_steps` beyond the centroids (and `frames` when
+    `record_every` is set). `num_steps` and `record_every` are static under `jit`. For a
+    population sharing one mesh, `simulate_population` gives the same numbers faster.
+
+    Args:
+        mesh: one TetMesh (padded or not), placed where it starts (see
+            `mesh.place_on_ground`).
+        material: `Material` with scalar leaves.
+        num_steps: frames of `config.dt` (static).
+        muscles: optional `Muscles` (leaves `[M]`, pairs `[M, 2]`).
+        stiffness_cycle: optional `StiffnessCycle`.
+        config: `SimConfig`.
+        initial_velocity: optional `f[3]` or `f[V, 3]`, m/s.
+        record_every: record the positions every this many steps (static), or None.
+
+    Example:
+        >>> sim = jax.jit(physics.simulate, static_argnames=("num_steps", "record_every"))
+        >>> batch = jax.vmap(sim, in_axes=(None, 0, None))  # over materials
+    """
+    check_steps(num_steps, record_every)
+    for n in MATERIAL_BOUNDS:
+        if jnp.ndim(getattr(material, n)) != 0:
+            raise ValueError(f"simulate takes one body: material.{n} must be a scalar, got shape "
+                             f"{jnp.shape(getattr(material, n))} (use jax.vmap or "
+                             f"simulate_population for a batch)")
+    if muscles is not None:
+        check_muscles(muscles, mesh, batched=False)
+    if initial_velocity is not None:
+        iv = jnp.asarray(initial_velocity)
+        if iv.shape not in ((3,), (mesh.vertices.shape[0], 3)):
+            raise ValueError(f"initial_velocity has shape {iv.shape}; expected (3,) or "
+                             f"({mesh.vertices.shape[0]}, 3)")
+    model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity)
+    out = _rollout(model, state, num_steps, record_every)
+    return jax.tree.map(lambda a: a[0], out)
+
+
+def volume(mesh: TetMesh, positions=None):
+    """Total signed volume of the real tets, m³ (jittable)."""
+    x = mesh.vertices if positions is None else positions
+    p = x[mesh.tets]
+    v = jnp.linalg.det(p[:, 1:] - p[:, :1]) / 6.0
+    return jnp.sum(jnp.where(mesh.tet_mask, v, 0.0))

@@ -1,0 +1,168 @@
+"""One frame of the solver, as a short list of named stages (`step`), and the passes that
+project the material's constraints: graph-coloured Gauss-Seidel and averaged Jacobi.
+
+Every body is projected by Gauss-Seidel: a body without a colouring is coloured in `init`.
+Averaged Jacobi (over all tets) is gone: averaging scales each correction by `1 / n`, which
+moves the fixed point itself, and a body on it rested as if its material were ~n times
+softer, at any substep count (docs/physics.md). It survives only for the few rows an
+overflowed colouring misses ("hybrid").
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from softjax.physics import actuation, constraints, contact, damping
+from softjax.physics.material import neo_hookean_parameters
+from softjax.physics.types import Model, SimState
+
+
+def spread_rows(num_rows: int):
+    """The rows `0 .. num_rows - 1` in an order where neighbours are far apart: row
+    `i * s mod num_rows`, `s` coprime with `num_rows` near `0.618 num_rows` (a host table).
+
+    Rows stored in mesh order share vertices with their neighbours, and a scatter-add into
+    one vertex several times in a row waits on each add; spread out, it does not (measured
+    1.2-1.3x on full passes, BENCHMARKS.md '## Row order')."""
+    step = max(1, round(num_rows * 0.6180339887))
+    while math.gcd(step, num_rows) != 1:
+        step += 1
+    return (np.arange(num_rows, dtype=np.int64) * step % max(num_rows, 1)).astype(np.int32)
+
+
+def row_order(num_rows: int, segments: int):
+    """`spread_rows` within each of `segments` equal blocks of rows (the bodies of a disjoint
+    mesh), so that a body's rows are summed in the order they are when it is alone."""
+    per_body = num_rows // segments
+    return (np.arange(segments, dtype=np.int32)[:, None] * per_body
+            + spread_rows(per_body)[None]).reshape(-1)
+
+
+class Parameters:
+    """The per-frame material of every body (`[P]` leaves) and the rows' stiffness."""
+
+    def __init__(self, model: Model, factor):
+        cfg, mat = model.config, model.material
+        self.mu, self.lam = neo_hookean_parameters(mat.stretching_stiffness * factor,
+                                                   mat.volume_stiffness * factor, cfg)
+        self.gamma = 1.0 + self.mu / self.lam  # [P]
+        self.moduli = jnp.stack([self.mu, self.lam], 0)  # [2, P]
+
+    def stiffness(self, model: Model, idx, h):
+        """Stiffness times `V0 h^2` of tet rows `idx`, `[W, 2, P]` (the position pass)."""
+        return (jnp.abs(model.rest_volume[idx]) * h * h)[:, None, None] * self.moduli[None]
+
+
+def position_rows(model: Model, params: Parameters, h):
+    """The position pass's row update: the tets' XPBD step towards their constraints."""
+
+    def update(x, idx, valid):
+        t, c, g = constraints.tet_terms(model, x, idx, params.gamma)
+        dlam = constraints.multiplier_step(model, t, g, c, params.stiffness(model, idx, h),
+                                           valid)
+        return t, constraints.displacement(model, t, g, dlam)
+
+    return update
+
+
+def gauss_seidel(model: Model, a, update):
+    """Gauss-Seidel over the tet colours: one colour's tets share no vertex, so they are
+    solved together exactly; colours go one after another. `a` is `[V, 3, P]` (positions or
+    velocities), `update(a, idx, valid)` gives the rows' vertices and changes."""
+
+    def colour(a, row):
+        idx = jnp.maximum(row, 0)
+        t, d = update(a, idx, (row >= 0) & model.mesh.tet_mask[idx])
+        return a.at[t].add(d), None
+
+    return jax.lax.scan(colour, a, model.mesh.tet_colours)[0]
+
+
+def jacobi(model: Model, a, update):
+    """The tets of `model.jacobi_rows` (those a colouring missed) all at once, each change
+    scaled by `omega / n`, `n` the most such tets at any of its vertices: the changes stay
+    equal and opposite within each tet, so momentum is kept. Averaging softens these tets;
+    `docs/physics.md` says why a body should not rely on it."""
+    idx = row_order(model.mesh.tets.shape[0], model.segments)
+    t, d = update(a, idx, model.jacobi_rows[idx])
+    scale = model.config.omega / jnp.max(model.jacobi_count[t], axis=-1)  # [W]
+    return a.at[t].add(d * scale[:, None, None, None])
+
+
+def project(model: Model, a, update):
+    """One pass of `update` over every tet: Gauss-Seidel over the colour table, then the
+    rows it misses (none for a complete colouring) by Jacobi."""
+    a = gauss_seidel(model, a, update)
+    if model.config.solver == "hybrid":
+        a = jacobi(model, a, update)
+    return a
+
+
+def inverted(model: Model, x):
+    """Which real tets are turned inside out, `bool[T, P]`."""
+    p = x[model.mesh.tets]  # [T, 4, 3, P]
+    d1, d2, d3 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    return (jnp.sum(d1 * constraints.cross(d2, d3), 1) < 0) & model.mesh.tet_mask[:, None]
+
+
+def _check_failures(model: Model, state: SimState, x, v) -> SimState:
+    """Flag bodies with a non-finite or exploded state (or, if asked, an inverted tet) and
+    freeze them at their last good state, so they never poison later arithmetic."""
+    cfg = model.config
+    good = jnp.isfinite(x) & jnp.isfinite(v) & (jnp.abs(x) < 1e3)  # [V, 3, P]
+    if model.segments == 1:
+        ok = jnp.all(good, (0, 1)) & ~state.failed  # [P]
+        if cfg.fail_on_inversion:
+            ok = ok & ~jnp.any(inverted(model, x), 0)
+        keep = ok
+    else:  # per body of a disjoint mesh (P = 1): [segments]
+        ok = jnp.all(good.reshape(model.segments, -1), 1) & ~state.failed
+        if cfg.fail_on_inversion:
+            ok = ok & ~jnp.any(inverted(model, x).reshape(model.segments, -1), 1)
+        keep = jnp.repeat(ok, x.shape[0] // model.segments)[:, None, None]
+    return SimState(positions=jnp.where(keep, x, state.positions),
+                    velocities=jnp.where(keep, v, jnp.zeros_like(v)),
+                    step=state.step + 1, failed=~ok)
+
+
+def step(model: Model, state: SimState) -> SimState:
+    """Advance one frame of `config.dt`. Pure and jittable.
+
+    `config.substeps` substeps, each: predict (gravity and muscles), lift what fell into
+    the ground out of it, project the tets, hold the hanging nodes, resolve the ground with
+    friction, take the velocity from the displacement.
+    Then, once a frame, damp each body's deformation velocity."""
+    cfg = model.config
+    h = cfg.dt / cfg.substeps
+    t = state.step.astype(state.positions.dtype)
+    params = Parameters(model, actuation.stiffness_factor(model, t))
+    elastic = position_rows(model, params, h)
+
+    moving = (model.inv_mass > 0)[:, None, None]
+    accel = jnp.zeros_like(state.positions).at[:, 2].add(-cfg.gravity)
+    if model.muscles is not None:
+        accel = accel + actuation.muscle_accelerations(model, state.positions, t)
+    accel = accel * moving
+
+    def substep(_, carry):
+        x_start, v = carry
+        v = v + h * accel
+        predicted = x_start + h * v
+        x, lifted = predicted, 0.0
+        if cfg.ground:
+            x, lifted = contact.lift_out_of_ground(model, x)
+        x = project(model, x, elastic)
+        x = contact.project_ties(model, x)
+        if cfg.ground:
+            x = contact.ground_contact(model, x, x_start, model.material.friction, lifted)
+        # v = (x - x_start) / h, written so that float32 rounding of positions far from the
+        # origin does not leak into the velocities (a free fall at z = 10 m lost 1.4 %)
+        return x, v + (x - predicted) / h
+
+    x, v = jax.lax.fori_loop(0, cfg.substeps, substep, (state.positions, state.velocities))
+    v = damping.damp_deformation(model, x, v, model.material.damping * cfg.damping_rate, cfg.dt)
+    return _check_failures(model, state, x, v)
