@@ -79,11 +79,9 @@ def best_robot(name: str, state, config, best: dict | None = None) -> Robot:
         best = best or developmental.best(state, config)
         last = max(int(state.generation) - 1, 0)
         grown = developmental.phenotype(np.asarray(best["genome"], np.int32), config, last)
-        # Coloured and simulated as the scheme's evaluation does (developmental.simulate_grown).
-        mesh = jax.tree.map(lambda a: a[0],
-                            developmental.colour_bodies(jax.tree.map(lambda a: a[None],
-                                                                     grown.mesh), config))
-        return Robot(mesh, physics.Material.best_guess(), None, stiffness_cycle(config),
+        # Uncoloured: the solver colours it in jit, as in the scheme's evaluation
+        # (developmental.simulate_grown).
+        return Robot(grown.mesh, physics.Material.best_guess(), None, stiffness_cycle(config),
                      developmental.body_sim(config), config.steps, developmental_score(config))
     raise ValueError(f"unknown scheme {name!r}")
 

@@ -184,9 +184,9 @@ def test_bad_arguments_raise():
 
 
 def test_gauss_seidel_on_jit_colours_is_as_stiff_as_host_colours():
-    # A block at rest under its own weight: the coloured solver converges further per substep
-    # than averaged Jacobi, so it sags several times less; the colouring from the jit path
-    # must give the same stiffness as the host colouring of TetMesh.build.
+    # A block at rest under its own weight: the colouring from the jit path must give the
+    # same stiffness as the host colouring of TetMesh.build, and a mesh without a colouring
+    # (coloured by the solver itself) the same again.
     sim = jax.jit(physics.simulate, static_argnames=("num_steps", "record_every"))
     host = box(4, 4, 4)
     coloured, overflow = with_colouring(bare("box"))
@@ -197,7 +197,7 @@ def test_gauss_seidel_on_jit_colours_is_as_stiff_as_host_colours():
         z = np.asarray(r.positions)[:, 2]
         return 1.0 - (z.max() - z.min()) / 0.4
 
-    host_sag, jit_sag, jacobi_sag = sag(host), sag(coloured), sag(bare("box"))
+    host_sag, jit_sag, auto_sag = sag(host), sag(coloured), sag(bare("box"))
     assert 0.0 < host_sag < 0.03
-    assert jit_sag == pytest.approx(host_sag, rel=0.2)
-    assert jacobi_sag > 3 * jit_sag
+    assert jit_sag == pytest.approx(host_sag, rel=0.05)
+    assert auto_sag == pytest.approx(jit_sag, rel=1e-4)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from softjax import physics
-from softjax.physics import solver, statics
 from softjax.mesh import translate
 from softjax.mesh.shapes import box
+from softjax.physics import solver, statics
 
 G = 9.81
 sim = jax.jit(physics.simulate, static_argnames=("num_steps", "record_every"))
@@ -84,9 +84,9 @@ def test_hybrid_solves_the_rows_an_overflowed_colouring_missed():
     # block up by a few independent rows only and it slumps; the hybrid pass holds it.
     single, _ = colouring.with_colouring(mesh, num_colours=1)
     slump = []
-    for solver in ("gauss_seidel", "hybrid"):
+    for name in ("gauss_seidel", "hybrid"):
         r = sim(single, physics.Material(1.0, 1.0, 0.5, 1.0), 120,
-                config=physics.SimConfig(solver=solver))
+                config=physics.SimConfig(solver=name))
         z = np.asarray(r.positions)[:, 2]
         slump.append(1.0 - (z.max() - z.min()) / 0.4)
     assert slump[0] > 3 * slump[1]

@@ -43,7 +43,6 @@ from softjax import compiler, lsystem, physics, sharding
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes
-from softjax.mesh import colouring
 
 ITERATION_SCHEDULES = ("fixed", "linear")
 TRAJECTORIES = ("final", "mean", "max")
@@ -238,22 +237,14 @@ def body_sim(config: Config) -> physics.SimConfig:
     return config.sim
 
 
-def colour_bodies(meshes, config: Config):
-    """A stacked batch of grown meshes with their tet colourings (jittable), as the solver
-    colours them: each body alone. Meshes that carry one are returned unchanged."""
-    if meshes.tet_colours is not None:
-        return meshes
-    return jax.vmap(lambda m: colouring.with_colouring(m, colour_edges=False)[0])(meshes)
-
-
 def simulate_grown(meshes, config: Config, num_steps: int | None = None,
                    record_every: int | None = None) -> physics.Rollout:
     """Roll out a stacked batch of grown bodies under the stiffness cycle, as the scheme's
-    evaluation does: `physics.simulate_bodies` (one disjoint mesh; coloured first for the
-    hybrid solver).
+    evaluation does: `physics.simulate_bodies` (one disjoint mesh, each body coloured in
+    `jit` by the solver).
     Returns a `physics.Rollout` with a leading batch axis."""
     cycle = physics.StiffnessCycle(period=float(config.cycle_period), low=config.cycle_low)
-    return physics.simulate_bodies(colour_bodies(meshes, config), physics.Material.best_guess(),
+    return physics.simulate_bodies(meshes, physics.Material.best_guess(),
                                    config.steps if num_steps is None else num_steps,
                                    stiffness_cycle=cycle, config=body_sim(config),
                                    record_every=record_every)

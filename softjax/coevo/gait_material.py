@@ -64,14 +64,12 @@ UNCOMPILED_FIELDS = ("generations", "end_resolution", "num_switches", "resolutio
 MATERIAL_LOWER = np.array([lo for lo, _ in physics.MATERIAL_BOUNDS.values()], np.float32)
 MATERIAL_UPPER = np.array([hi for _, hi in physics.MATERIAL_BOUNDS.values()], np.float32)
 
-SIM = physics.SimConfig(substeps=16, muscle_force=1.0)
-"""Gait-material's simulator settings: 16 substeps and 1 N muscles, as gait-muscle's
-(`gait_muscle.SIM`), where the physics defaults are 8 and 2.5 N. Evolved at 8 substeps, a
-robot's 400-step distance (0.18 m replayed) was 0.64 m and 0.055 m when the same robot was
-replayed at 32 and 64 substeps. At 16 substeps with 1 N, the evolved robot kept at least
-0.55x of its replayed distance at 32 and 64 substeps in each of 4 runs (seeds 1-3); with
-2.5 N, in only 2 of 4 (RESULTS.md, "gait_material, the same check"; `python -m
-experiments.calibration` measures it). It costs twice the rollout time of 8 substeps."""
+SIM = physics.SimConfig(substeps=32, muscle_force=1.0)
+"""Gait-material's simulator settings: 32 substeps and 1 N muscles (as `gait_muscle.SIM`).
+A muscle pulls on single vertices, the lightest of which weigh about 1 g on the low
+caterpillar; at 16 substeps a 1 N muscle there makes the body launch itself along the
+ground, at 32 and more it does not (docs/physics.md, "Defaults"; BENCHMARKS.md, "Fidelity").
+"""
 
 # Incremented each time the generation function is traced (tests count recompilations).
 TRACES = {"count": 0}

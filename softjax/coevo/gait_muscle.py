@@ -48,15 +48,12 @@ ATTACHMENT_MUTATIONS = ("neighbour", "surface")
 ATTACHMENT_INITS = ("random", "initial")
 FITNESSES = ("distance", "forward_distance")
 
-SIM = physics.SimConfig(substeps=16, muscle_force=1.0)
-"""Gait-muscle's simulator settings: 16 substeps and 1 N muscles, where the physics defaults
-are 8 and 2.5 N. Evolution exploits whatever the time step does not resolve: at 8 substeps,
-and with 2.5 N at 16, evolved robots covered metres in 400 steps (3.1 m, 9.5 m) that shrank
-to centimetres when the same robot was replayed at 32 or 64 substeps (their muscles crush a
-tet inside out, and the body launches). At 16 substeps with 1 N the evolved distance (6.6
-cm) held at 32 and 64 substeps (3.2-3.4 cm) and no tet inverted (RESULTS.md, "Which setting
-gives converged gaits"; `python -m experiments.calibration --scheme gait_muscle` measures
-it). It costs twice the rollout time of 8 substeps."""
+SIM = physics.SimConfig(substeps=32, muscle_force=1.0)
+"""Gait-muscle's simulator settings: 32 substeps and 1 N muscles (as `gait_material.SIM`).
+A muscle pulls on single vertices, the lightest of which weigh about 1 g on the low
+caterpillar; at 16 substeps a 1 N muscle there makes the body launch itself along the
+ground, at 32 and more it does not (docs/physics.md, "Defaults"; BENCHMARKS.md, "Fidelity").
+"""
 
 # Incremented each time the generation function is traced (tests count recompilations).
 TRACES = {"count": 0}

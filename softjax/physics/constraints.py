@@ -36,24 +36,38 @@ def rest_inverse(vertices, tets):
     return jnp.linalg.inv(dm)
 
 
+def rest_metric(vertices, tets):
+    """Each tet's `Q = D_m^-1 D_m^-T` `[T, 3, 3]` and `1 / det D_m` `[T]`: with them
+    `tr F^T F = sum_kl Q_kl (d_k . d_l)` and `det F = det D_s / det D_m` for the current edge
+    vectors `d_k`, so a pass never forms `F` (padded rows: identity and 0)."""
+    dmi = rest_inverse(vertices, tets)
+    p = vertices[tets]
+    det = jnp.linalg.det(p[:, 1:] - p[:, :1])
+    ok = jnp.abs(det) > 1e-18
+    return dmi @ jnp.swapaxes(dmi, 1, 2), jnp.where(ok, 1.0 / jnp.where(ok, det, 1.0), 0.0)
+
+
 def tet_terms(model: Model, x, idx, gamma):
     """The constraint values `c` `[W, 2, P]` and their gradients `g` `[W, 2, 4, 3, P]` for
     the tet rows `idx`; `gamma` `[P]` is the hydrostatic rest offset."""
     t = model.mesh.tets[idx]
     p = x[t]  # [W, 4, 3, P]
-    ds = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
-    dmi = model.rest_inverse[idx]  # [W, k, j]
-    # F[i, j] = sum_k ds[k, i] Dm^-1[k, j], written as broadcasts (no small dot kernels)
-    f = jnp.sum(ds[:, :, :, None, :] * dmi[:, :, None, :, None], 1)  # [W, i, j, P]
-    cols = [f[:, :, j] for j in range(3)]  # [W, 3, P] each
-    cof = jnp.stack([cross(cols[1], cols[2]), cross(cols[2], cols[0]),
-                     cross(cols[0], cols[1])], axis=2)  # d det F / dF, [W, i, j, P]
-    det = jnp.sum(cols[0] * cof[:, :, 0], 1)  # [W, P]
-    cd = jnp.sqrt(jnp.sum(f * f, (1, 2)) + 1e-12)
-    dd = f / cd[:, None, None]
-    # dC/dx_k (k = 1..3) = sum_j dC/dF[i, j] Dm^-1[k, j]; vertex 0 takes minus their sum
-    grad = lambda dcdf: jnp.sum(dcdf[:, None, :, :, :] * dmi[:, :, None, :, None], 3)
-    g = jnp.stack([grad(dd), grad(cof)], 1)  # [W, 2, 3, 3, P]
+    d = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
+    q = model.rest_metric[idx]  # [W, k, l]
+    dot = lambda a, b: jnp.sum(d[:, a] * d[:, b], 1)  # [W, P]
+    ic = (q[:, 0, 0, None] * dot(0, 0) + q[:, 1, 1, None] * dot(1, 1)
+          + q[:, 2, 2, None] * dot(2, 2) + 2.0 * (q[:, 0, 1, None] * dot(0, 1)
+                                                  + q[:, 0, 2, None] * dot(0, 2)
+                                                  + q[:, 1, 2, None] * dot(1, 2)))
+    cd = jnp.sqrt(jnp.maximum(ic, 0.0) + 1e-12)
+    # d C_D / d d_k = sum_l Q_kl d_l / C_D
+    gd = jnp.sum(q[:, :, :, None, None] * d[:, None], 2) / cd[:, None, None]  # [W, k, i, P]
+    # d det F / d d_k: the cross product of the other two edges, over det D_m
+    c12, c20, c01 = cross(d[:, 1], d[:, 2]), cross(d[:, 2], d[:, 0]), cross(d[:, 0], d[:, 1])
+    inv = model.rest_det_inverse[idx][:, None, None]
+    gh = jnp.stack([c12, c20, c01], 1) * inv[:, None]  # [W, k, i, P]
+    det = jnp.sum(d[:, 0] * c12, 1) * inv[:, 0]  # [W, P]
+    g = jnp.stack([gd, gh], 1)  # [W, 2, 3, 3, P]
     g = jnp.concatenate([-jnp.sum(g, 2, keepdims=True), g], 2)  # [W, 2, 4, 3, P]
     c = jnp.stack([cd, det - gamma[None]], 1)  # [W, 2, P]
     return t, c, g

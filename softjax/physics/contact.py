@@ -26,22 +26,13 @@ def project_ties(model: Model, x):
             .at[b].add(0.5 * col(b) * corr))
 
 
-def lift_out_of_ground(model: Model, x):
-    """Move the vertices below the ground up to it (no friction yet): `(x, depth)` with the
-    depth `[V, P]` each was lifted by. Done before the tets are projected, so they see the
-    contacts where they will end (without it, the bottom layer of a resting body is
-    projected a substep's fall too low and rests too soft)."""
-    depth = jnp.maximum(-x[:, 2], 0.0) * (model.inv_mass > 0)[:, None]
-    return x.at[:, 2].add(depth), depth
-
-
-def ground_contact(model: Model, x, x_start, friction, lifted=0.0):
+def ground_contact(model: Model, x, x_start, friction):
     """Push vertices out of the ground (z = 0) and apply positional Coulomb friction
     (Macklin et al. 2019): a contact's tangential motion within this substep is cancelled
     while it is below `mu_s * depth` (static), else reduced by `mu_k * depth` (kinetic);
     the depth is the normal correction, so the friction impulse is `mu` times the normal one."""
     z = x[:, 2]  # [V, P]
-    depth = jnp.maximum(-z, 0.0) + lifted  # the whole normal correction of this substep
+    depth = jnp.maximum(-z, 0.0)
     contact = (depth > 0) & (model.inv_mass > 0)[:, None]
     dxt = x[:, :2] - x_start[:, :2]  # [V, 2, P]
     dist = jnp.sqrt(jnp.sum(dxt * dxt, 1) + 1e-24)

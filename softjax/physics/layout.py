@@ -15,7 +15,7 @@ import numpy as np
 
 from softjax.mesh.colouring import uncoloured_rows, with_colouring
 from softjax.mesh.tetmesh import TetMesh
-from softjax.physics.constraints import rest_inverse
+from softjax.physics.constraints import rest_metric
 from softjax.physics.solver import step
 from softjax.physics.types import (
     MATERIAL_BOUNDS,
@@ -126,8 +126,10 @@ def init(
     tet_count = rows_at_vertex(mesh.tets, tmask, num_v)
     jacobi_rows = uncoloured_rows(mesh.tet_colours, mesh.tet_mask)
     jacobi_count = rows_at_vertex(mesh.tets, jacobi_rows.astype(dtype), num_v)
+    metric, det_inverse = rest_metric(x, mesh.tets)
     model = Model(mesh=mesh, inv_mass=inv_mass, mass=mass, rest_volume=vol,
-                  rest_inverse=rest_inverse(x, mesh.tets).astype(dtype), tet_count=tet_count,
+                  rest_metric=metric.astype(dtype), rest_det_inverse=det_inverse.astype(dtype),
+                  tet_count=tet_count,
                   tie_count=rows_at_vertex(mesh.ties, mesh.tie_mask.astype(dtype), num_v),
                   jacobi_rows=jacobi_rows, jacobi_count=jacobi_count,
                   material=material, muscles=muscles, cycle=stiffness_cycle, config=config,

@@ -79,7 +79,9 @@ def gauss_seidel(model: Model, a, update):
         t, d = update(a, idx, (row >= 0) & model.mesh.tet_mask[idx])
         return a.at[t].add(d), None
 
-    return jax.lax.scan(colour, a, model.mesh.tet_colours)[0]
+    # unrolled: a colour's work is small, and the loop's own overhead per colour was most of
+    # a pass (the caterpillar gait, 40 bodies: 0.35 against 0.5-0.6 s per simulated second)
+    return jax.lax.scan(colour, a, model.mesh.tet_colours, unroll=True)[0]
 
 
 def jacobi(model: Model, a, update):
@@ -132,9 +134,9 @@ def _check_failures(model: Model, state: SimState, x, v) -> SimState:
 def step(model: Model, state: SimState) -> SimState:
     """Advance one frame of `config.dt`. Pure and jittable.
 
-    `config.substeps` substeps, each: predict (gravity and muscles), lift what fell into
-    the ground out of it, project the tets, hold the hanging nodes, resolve the ground with
-    friction, take the velocity from the displacement.
+    `config.substeps` substeps, each: predict (gravity and muscles), project the tets,
+    hold the hanging nodes, resolve the ground with friction, take the velocity from the
+    displacement.
     Then, once a frame, damp each body's deformation velocity."""
     cfg = model.config
     h = cfg.dt / cfg.substeps
@@ -152,13 +154,10 @@ def step(model: Model, state: SimState) -> SimState:
         x_start, v = carry
         v = v + h * accel
         predicted = x_start + h * v
-        x, lifted = predicted, 0.0
-        if cfg.ground:
-            x, lifted = contact.lift_out_of_ground(model, x)
-        x = project(model, x, elastic)
+        x = project(model, predicted, elastic)
         x = contact.project_ties(model, x)
         if cfg.ground:
-            x = contact.ground_contact(model, x, x_start, model.material.friction, lifted)
+            x = contact.ground_contact(model, x, x_start, model.material.friction)
         # v = (x - x_start) / h, written so that float32 rounding of positions far from the
         # origin does not leak into the velocities (a free fall at z = 10 m lost 1.4 %)
         return x, v + (x - predicted) / h

@@ -37,33 +37,37 @@ def elastic_energy(mesh: TetMesh, material: Material, config: SimConfig, positio
 
 
 def rest_shape(mesh: TetMesh, material: Material = Material(), config: SimConfig = SimConfig(),
-               base: str = "stuck", tolerance: float = 1e-12) -> np.ndarray:
-    """The equilibrium positions `f64[V, 3]` of `mesh` resting on z = 0 under gravity.
+               base: str = "stuck", fixed=None, tolerance: float = 1e-12) -> np.ndarray:
+    """The equilibrium positions `f64[V, 3]` of `mesh` under gravity.
 
     Args:
-        mesh: a body at rest with its lowest vertices on the ground (z = 0).
+        mesh: a body at rest, with its lowest vertices on the ground (z = 0) unless `base`
+            is "none".
         material: its (scalar) material; friction and damping play no part.
         config: the density, gravity, moduli and Poisson ratio.
-        base: "stuck" (ground vertices fixed) or "sliding" (they keep z = 0 only).
+        base: "stuck" (the vertices on the ground are held), "sliding" (they keep z = 0
+            only) or "none" (no ground: give `fixed`).
+        fixed: optional `bool[V]`, vertices held where they are (a clamp).
         tolerance: L-BFGS's gradient tolerance, relative.
 
     Raises:
-        ValueError: an unknown `base`, or a mesh with no vertex on the ground.
+        ValueError: an unknown `base`, or nothing holding the body up.
     """
     from scipy.optimize import minimize
 
-    if base not in ("stuck", "sliding"):
-        raise ValueError(f"base must be 'stuck' or 'sliding', got {base!r}")
+    if base not in ("stuck", "sliding", "none"):
+        raise ValueError(f"base must be 'stuck', 'sliding' or 'none', got {base!r}")
     with jax.enable_x64(True):
         x0 = np.asarray(mesh.vertices, np.float64)
         real = np.asarray(mesh.vertex_mask)
-        ground = real & (np.abs(x0[:, 2]) < 1e-9)
-        if not ground.any():
+        held = np.zeros(len(x0), bool) if fixed is None else np.asarray(fixed, bool)
+        ground = real & (np.abs(x0[:, 2]) < 1e-9) & (base != "none")
+        if not (ground.any() or held.any()):
             raise ValueError("rest_shape needs a body resting on the ground (some vertex at "
-                             "z = 0); place it with mesh.place_on_ground")
-        free = np.stack([real & ~ground] * 3, 1)
+                             "z = 0; mesh.place_on_ground) or fixed vertices")
+        free = np.stack([real & ~ground & ~held] * 3, 1)
         if base == "sliding":
-            free[:, :2] |= ground[:, None]
+            free[:, :2] |= (ground & ~held)[:, None]
         p = x0[mesh.tets]
         vol = np.linalg.det(p[:, 1:] - p[:, :1]) / 6.0 * np.asarray(mesh.tet_mask)
         mass = np.zeros(len(x0))

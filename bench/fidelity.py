@@ -1,0 +1,301 @@
+"""Does the physics depend on the solver's settings? Writes BENCHMARKS.md '## Fidelity'.
+
+Four tables, each against physics rather than against the solver's earlier numbers:
+
+* **sag**: blocks settling under their own weight, against the static equilibrium solved
+  directly (`physics.statics.rest_shape`, base held by friction, and sliding) and the free
+  column's `rho g H / 2E`, over substeps, both solvers ("auto": the mesh's own colouring;
+  "hybrid": coloured in jit) and two meshes of the same body;
+* **cantilever**: a beam clamped at one end, its tip drop against the same static solve on
+  its mesh and on one twice as fine, and Euler-Bernoulli's `q L^4 / 8 E I`;
+* **motion**: the distance the reference robots travel against the substeps (the README's
+  caterpillar gait; Table 2 grown 8 and 20 iterations and random grown bodies under the
+  stiffness cycle), with the fewest tet volume ever reached (negative: turned inside out);
+* **cost**: wall seconds per simulated second of each setting, in this run.
+
+Everything that is compared across substeps runs in float64: at 64 and more substeps float32
+round-off alone makes a resting body jitter (measured), which is not what is asked here.
+
+    python -m bench.fidelity              # everything, writes BENCHMARKS.md
+    python -m bench.fidelity --quick      # fewer substep counts, prints only
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from datetime import date
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+from bench.physics import machine, versions, write_section  # noqa: E402
+from softjax import physics  # noqa: E402
+from softjax.coevo import gait_material  # noqa: E402
+from softjax.lsystem import TABLE2, grow, random_genome  # noqa: E402
+from softjax.mesh import caterpillar, gait_material_muscles, place_on_ground  # noqa: E402
+from softjax.mesh.shapes import box  # noqa: E402
+from softjax.physics import layout, statics  # noqa: E402
+
+SUBSTEPS = (4, 8, 16, 32, 64, 128)
+QUICK_SUBSTEPS = (8, 16, 32, 64)
+
+
+def f64(mesh):
+    return dataclasses.replace(mesh, vertices=mesh.vertices.astype(jnp.float64))
+
+
+def uncoloured(mesh):
+    return dataclasses.replace(mesh, edge_colours=None, tet_colours=None)
+
+
+_sim = jax.jit(physics.simulate, static_argnames=("num_steps", "record_every"))
+
+
+def rollout(mesh, material, steps, config, muscles=None, cycle=None, record_every=None,
+            pinned=None):
+    """`physics.simulate`, or with `pinned` vertices held (a clamp: zero inverse mass)."""
+    if pinned is None:
+        return _sim(mesh, material, steps, muscles=muscles, stiffness_cycle=cycle,
+                    config=config, record_every=record_every)
+
+    @jax.jit
+    def run(mesh):
+        model, state = physics.init(mesh, material, muscles, cycle, config)
+        model = dataclasses.replace(model, inv_mass=jnp.where(pinned, 0.0, model.inv_mass))
+        return jax.tree.map(lambda a: a[0], layout._rollout(model, state, steps, record_every))
+
+    return run(mesh)
+
+
+def height_loss(positions, height):
+    z = np.asarray(positions)[..., 2]
+    return 1.0 - (z.max(-1) - z.min(-1)) / height
+
+
+# ------------------------------------------------------------------ sag
+SAG_BODIES = {  # name: (cubes per side x, y, z, cell m)
+    "column 0.2x0.2x0.4, 0.1 m cells": (2, 2, 4, 0.1),
+    "column 0.2x0.2x0.4, 0.05 m cells": (4, 4, 8, 0.05),
+    "cube 0.4, 0.1 m cells": (4, 4, 4, 0.1),
+}
+
+
+def sag_rows(substeps, frames=300):
+    rows = []
+    for name, (nx, ny, nz, cell) in SAG_BODIES.items():
+        mesh, height = box(nx, ny, nz, cell=cell), nz * cell
+        for s in (1.0, 0.8):
+            material = physics.Material(s, s, 0.8, 1.0)
+            cfg = physics.SimConfig()
+            row = {"body": name, "stiffness": s, "tets": int(mesh.num_tets),
+                   "continuum": cfg.density * cfg.gravity * height
+                   / (2 * float(physics.young_modulus(s, cfg)))}
+            for base in ("stuck", "sliding"):
+                row[f"static_{base}"] = float(height_loss(
+                    statics.rest_shape(mesh, material, base=base), height))
+            for solver in ("auto", "hybrid"):
+                m = f64(mesh) if solver == "auto" else uncoloured(f64(mesh))
+                for n in substeps:
+                    r = rollout(m, material, frames, physics.SimConfig(substeps=n),
+                                record_every=10)
+                    row[f"{solver}_{n}"] = float(np.mean(height_loss(r.frames[-10:], height)))
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    return rows
+
+
+# ------------------------------------------------------------------ cantilever
+def cantilever_rows(substeps, frames=300):
+    """A 0.2 x 0.05 x 0.05 m beam at stiffness 1, clamped at x = 0, in no ground."""
+    rows = []
+    for cell in (0.025, 0.0125):
+        n = round(0.05 / cell)
+        mesh = box(round(0.2 / cell), n, n, cell=cell)
+        mesh = dataclasses.replace(mesh, vertices=mesh.vertices - jnp.array(
+            [float(mesh.vertices[:, 0].min()), 0.0, 0.0]))
+        x = np.asarray(mesh.vertices)
+        pinned = x[:, 0] < 1e-9
+        tip = x[:, 0] > 0.2 - 1e-9
+        material = physics.Material(1.0, 1.0, 0.8, 1.0)
+        cfg = physics.SimConfig(ground=False)
+        e = float(physics.young_modulus(1.0, cfg))
+        q = cfg.density * cfg.gravity * 0.05 * 0.05
+        row = {"cell": cell, "tets": int(mesh.num_tets),
+               "euler_bernoulli": q * 0.2**4 / (8 * e * 0.05**4 / 12),
+               "static": float(np.mean(x[tip, 2] - statics.rest_shape(
+                   mesh, material, cfg, base="none", fixed=pinned)[tip, 2]))}
+        if cell == 0.025:
+            for n in substeps:
+                r = rollout(f64(mesh), material, frames, dataclasses.replace(cfg, substeps=n),
+                            record_every=10, pinned=jnp.asarray(pinned))
+                drop = x[tip, 2][None] - np.asarray(r.frames)[-10:, tip, 2]
+                row[f"auto_{n}"] = float(np.mean(drop))
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    return rows
+
+
+# ------------------------------------------------------------------ motion
+def robots():
+    """The reference robots: `(name, mesh, material, muscles, cycle, steps, config)`."""
+    body = caterpillar("low")
+    pairs = gait_material_muscles(body)
+    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
+    gait = physics.Muscles.create(pairs, period=40, phase=(-segment % 4) * 10, duty=0.5)
+    out = [("caterpillar (README gait)", body, physics.Material(1.0, 1.0, 0.8, 0.1), gait,
+            None, 600, gait_material.SIM)]
+    cycle = physics.StiffnessCycle(200.0, 0.8)
+    grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
+             ("Table 2, 20 iterations", TABLE2, 20, 1024)]
+    with jax.enable_x64(False):  # the growth is written for 32-bit indices
+        key = jax.random.key(7)
+        for i in range(3):
+            key, sub = jax.random.split(key)
+            grown.append((f"random grammar {i}, 6 iterations", random_genome(sub, 7), 6, 512))
+        meshes = [place_on_ground(jax.tree.map(np.asarray, grow(jnp.asarray(genome), n, cap).mesh))
+                  for _, genome, n, cap in grown]
+    for (name, _, _, _), mesh in zip(grown, meshes, strict=True):
+        out.append((f"{name} ({int(mesh.num_tets)} tets)", mesh, physics.Material.best_guess(),
+                    None, cycle, 800, physics.SimConfig()))
+    return out
+
+
+def motion_rows(substeps):
+    rows = []
+    for name, mesh, material, muscles, cycle, steps, cfg in robots():
+        row = {"robot": name, "default_substeps": cfg.substeps}
+        m = f64(mesh)
+        if cycle is not None:
+            m = uncoloured(m)  # as the developmental scheme simulates grown bodies
+        tets = np.asarray(mesh.tets)[np.asarray(mesh.tet_mask)]
+        for n in substeps:
+            r = rollout(m, material, steps, dataclasses.replace(cfg, substeps=n),
+                        muscles=muscles, cycle=cycle, record_every=10)
+            c = np.asarray(r.centroid)
+            row[f"d_{n}"] = float(np.linalg.norm(c[-1, :2] - c[0, :2]))
+            frames = np.asarray(r.frames)
+            p = frames[:, tets]
+            vol = np.linalg.det(p[:, :, 1:] - p[:, :, :1]) / 6.0
+            p0 = np.asarray(mesh.vertices)[tets]
+            rest = np.linalg.det(p0[:, 1:] - p0[:, :1]) / 6.0
+            row[f"v_{n}"] = float((vol / rest).min())
+            row[f"failed_{n}"] = bool(r.failed)
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    return rows
+
+
+# ------------------------------------------------------------------ cost
+def cost_rows(substeps, frames=300, population=40):
+    """Wall seconds per simulated second, float32: the caterpillar gait (one body, and a
+    population of 40 sharing the mesh, as the gait schemes evaluate)."""
+    from softjax import compiler
+
+    body = caterpillar("low")
+    pairs = gait_material_muscles(body)
+    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
+    rows = []
+    for n in substeps:
+        cfg = dataclasses.replace(gait_material.SIM, substeps=n)
+        with jax.enable_x64(False):
+            gait = physics.Muscles.create(pairs, period=40, phase=(-segment % 4) * 10, duty=0.5)
+            mats = physics.Material(*(jnp.full(population, v, jnp.float32)
+                                      for v in (1.0, 1.0, 0.8, 0.1)))
+            gaits = jax.tree.map(lambda a: jnp.stack([a] * population), gait)
+            run = compiler.jit(lambda m, g: physics.simulate_population(
+                body, m, frames, muscles=g, config=cfg))
+            jax.block_until_ready(run(mats, gaits))
+            times = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                jax.block_until_ready(run(mats, gaits))
+                times.append(time.perf_counter() - t0)
+        seconds = frames * cfg.dt
+        rows.append({"substeps": n, "population": population,
+                     "wall_per_sim_s": float(np.median(times)) / seconds})
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+# ------------------------------------------------------------------ report
+def pct(x):
+    return f"{100 * x:.3f} %"
+
+
+def render(sag, cant, motion, cost, substeps) -> str:
+    out = []
+    cols = " | ".join(f"{n}" for n in substeps)
+    out.append("### Sag under self-weight (height lost, float64, mean of the last 10 "
+               "recorded frames of 300)\n")
+    out.append("`static` is the direct solve of the equilibrium (`physics.statics.rest_shape`) "
+               "on the same mesh, with its base held (`stuck`, what friction does here) or free "
+               "to slide; `continuum` is the free column's `rho g H / 2E`. The solver columns "
+               "are substeps per frame.\n")
+    out.append(f"| body | stiffness | tets | continuum | static, stuck | static, sliding | "
+               f"solver | {cols} |")
+    out.append("|---|---:|---:|---:|---:|---:|---|" + "---:|" * len(substeps))
+    for r in sag:
+        for solver in ("auto", "hybrid"):
+            vals = " | ".join(pct(r[f"{solver}_{n}"]) for n in substeps)
+            out.append(f"| {r['body']} | {r['stiffness']} | {r['tets']} | {pct(r['continuum'])}"
+                       f" | {pct(r['static_stuck'])} | {pct(r['static_sliding'])} | {solver} | "
+                       f"{vals} |")
+    out.append("\n### Cantilever tip drop (0.2 x 0.05 x 0.05 m, stiffness 1, clamped at one "
+               "end, float64)\n")
+    out.append(f"| cells | tets | Euler-Bernoulli | static solve | {cols} |")
+    out.append("|---:|---:|---:|---:|" + "---:|" * len(substeps))
+    for r in cant:
+        vals = " | ".join(f"{1000 * r[f'auto_{n}']:.2f} mm" if f"auto_{n}" in r else ""
+                          for n in substeps)
+        out.append(f"| {r['cell']} m | {r['tets']} | {1000 * r['euler_bernoulli']:.2f} mm | "
+                   f"{1000 * r['static']:.2f} mm | {vals} |")
+    out.append("\n### Distance travelled against the substeps (float64)\n")
+    out.append("The caterpillar runs its scheme's `SimConfig` (muscle force included) for 600 "
+               "frames; grown bodies the developmental default for 800 frames under the "
+               "stiffness cycle (200 frames, 100 % / 80 %). In brackets: the smallest tet "
+               "volume reached over the rest volume (below 0: a tet turned inside out).\n")
+    out.append(f"| robot | default substeps | {cols} |")
+    out.append("|---|---:|" + "---:|" * len(substeps))
+    for r in motion:
+        vals = " | ".join(f"{100 * r[f'd_{n}']:.2f} cm ({r[f'v_{n}']:.2f})"
+                          + (" failed" if r[f"failed_{n}"] else "") for n in substeps)
+        out.append(f"| {r['robot']} | {r['default_substeps']} | {vals} |")
+    out.append("\n### Cost (float32, wall seconds per simulated second)\n")
+    out.append("The caterpillar gait, a population of 40 sharing the mesh "
+               "(`physics.simulate_population` under `softjax.compiler.jit`), 300 frames, "
+               "median of 3.\n")
+    out.append("| substeps | wall s per simulated s |")
+    out.append("|---:|---:|")
+    for r in cost:
+        out.append(f"| {r['substeps']} | {r['wall_per_sim_s']:.3f} |")
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer substep counts; print only")
+    parser.add_argument("--only", choices=("sag", "cantilever", "motion", "cost"))
+    args = parser.parse_args(argv)
+    substeps = QUICK_SUBSTEPS if args.quick else SUBSTEPS
+    start = time.time()
+    sag = sag_rows(substeps) if args.only in (None, "sag") else []
+    cant = cantilever_rows(substeps) if args.only in (None, "cantilever") else []
+    motion = motion_rows(substeps) if args.only in (None, "motion") else []
+    cost = cost_rows(substeps) if args.only in (None, "cost") else []
+    text = render(sag, cant, motion, cost, substeps)
+    print(text)
+    if args.quick or args.only:
+        return
+    header = (f"Measured {date.today().isoformat()} on {machine()} ({versions()}), "
+              f"`python -m bench.fidelity`, {time.time() - start:.0f} s.\n\n")
+    write_section("BENCHMARKS.md", "Fidelity", header + text)
+
+
+if __name__ == "__main__":
+    main()
