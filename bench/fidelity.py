@@ -16,8 +16,9 @@ Four tables, each against physics rather than against the solver's earlier numbe
 Everything that is compared across substeps runs in float64: at 64 and more substeps float32
 round-off alone makes a resting body jitter (measured), which is not what is asked here.
 
-    python -m bench.fidelity              # everything, writes BENCHMARKS.md
-    python -m bench.fidelity --quick      # fewer substep counts, prints only
+    python -m bench.fidelity              # 4 to 128 substeps, writes BENCHMARKS.md
+    python -m bench.fidelity --quick      # 8 to 64 substeps (what BENCHMARKS.md holds now)
+    python -m bench.fidelity --only motion   # one table, printed only
 """
 
 from __future__ import annotations
@@ -38,7 +39,12 @@ from bench.physics import machine, versions, write_section  # noqa: E402
 from softjax import physics  # noqa: E402
 from softjax.coevo import gait_material  # noqa: E402
 from softjax.lsystem import TABLE2, grow, random_genome  # noqa: E402
-from softjax.mesh import caterpillar, gait_material_muscles, place_on_ground  # noqa: E402
+from softjax.mesh import (  # noqa: E402
+    caterpillar,
+    gait_material_muscles,
+    nearest_vertex,
+    place_on_ground,
+)
 from softjax.mesh.shapes import box  # noqa: E402
 from softjax.physics import layout, statics  # noqa: E402
 
@@ -150,6 +156,13 @@ def robots():
     gait = physics.Muscles.create(pairs, period=40, phase=(-segment % 4) * 10, duty=0.5)
     out = [("caterpillar (README gait)", body, physics.Material(1.0, 1.0, 0.8, 0.1), gait,
             None, 600, gait_material.SIM)]
+    ends = [[x0, side, 0.0] for side in (0.024, -0.024) for x0 in 0.10 - 0.065 * np.arange(4)]
+    a = nearest_vertex(body, ends)
+    b = nearest_vertex(body, np.asarray(ends) - [0.047, 0.0, 0.0])
+    belly = physics.Muscles.create(np.stack([a, b], 1), period=30.0,
+                                   phase=(-segment % 4) * 7.5, duty=0.5)
+    out.append(("caterpillar (ventral wave, 2 N)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
+                belly, None, 600, dataclasses.replace(gait_material.SIM, muscle_force=2.0)))
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
              ("Table 2, 20 iterations", TABLE2, 20, 1024)]
@@ -279,7 +292,7 @@ def render(sag, cant, motion, cost, substeps) -> str:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="fewer substep counts; print only")
+    parser.add_argument("--quick", action="store_true", help="8 to 64 substeps")
     parser.add_argument("--only", choices=("sag", "cantilever", "motion", "cost"))
     args = parser.parse_args(argv)
     substeps = QUICK_SUBSTEPS if args.quick else SUBSTEPS
@@ -290,10 +303,11 @@ def main(argv=None):
     cost = cost_rows(substeps) if args.only in (None, "cost") else []
     text = render(sag, cant, motion, cost, substeps)
     print(text)
-    if args.quick or args.only:
+    if args.only:
         return
+    flag = " --quick" if args.quick else ""
     header = (f"Measured {date.today().isoformat()} on {machine()} ({versions()}), "
-              f"`python -m bench.fidelity`, {time.time() - start:.0f} s.\n\n")
+              f"`python -m bench.fidelity{flag}`, {time.time() - start:.0f} s.\n\n")
     write_section("BENCHMARKS.md", "Fidelity", header + text)
 
 

@@ -456,22 +456,58 @@ def test_bad_input_raises_naming_the_argument():
                          config=physics.SimConfig(solver="gauss_seidel"))
 
 
-def test_caterpillar_travelling_wave_moves_forward():
+def test_caterpillar_gait_is_converged_in_the_time_step():
+    """The README's gait at the gait schemes' setting (32 substeps, 1 N) covers the same
+    distance at twice the substeps, with no tet turned inside out, and without muscles the
+    body does not creep. (At 16 substeps the same gait launches the body 2.4 cm, at 8 two
+    metres: BENCHMARKS.md, "Fidelity".)"""
+    from softjax.coevo import gait_material
     from softjax.mesh import caterpillar, gait_material_muscles
 
     body = caterpillar("low")
     pairs = gait_material_muscles(body)  # left 0..3 front to back, then right 0..3
-    period = 40.0
     segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
-    # a wave running from tail to head, the two sides in step
-    gait = physics.Muscles.create(pairs, period=period, phase=(-segment % 4) * period / 4,
-                                  duty=0.5)
-    r = sim(body, physics.Material(1.0, 1.0, 0.8, 0.1), 600, muscles=gait)
-    still = sim(body, physics.Material(1.0, 1.0, 0.8, 0.1), 600)
-    moved = np.asarray(r.centroid[-1] - r.centroid[0])
-    rested = np.asarray(still.centroid[-1] - still.centroid[0])
-    assert not bool(r.failed)
-    assert moved[0] > 0.008  # forward (+x, the head) by more than 8 mm in 10 s
-    # (no assertion on sideways motion: the Gauss-Seidel colour order biases it, see
-    # physics._ordered)
-    assert abs(rested[0]) < 0.002  # without muscles it does not creep
+    gait = physics.Muscles.create(pairs, period=40.0, phase=(-segment % 4) * 10.0, duty=0.5)
+    material = physics.Material(1.0, 1.0, 0.8, 0.1)
+    cfg = gait_material.SIM
+    runs = [sim(body, material, 300, muscles=gait, config=dataclasses.replace(cfg, substeps=n),
+                record_every=10) for n in (cfg.substeps, 2 * cfg.substeps)]
+    moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
+    assert moved[0] == pytest.approx(moved[1], abs=0.002)
+    tets = np.asarray(body.tets)
+    for r in runs:
+        p = np.asarray(r.frames)[:, tets]
+        assert np.linalg.det(p[:, :, 1:] - p[:, :, :1]).min() > 0 and not bool(r.failed)
+    still = sim(body, material, 300, config=cfg)
+    assert abs(float(still.centroid[-1, 0] - still.centroid[0, 0])) < 0.001
+
+
+def ventral_wave(body, force=2.0):
+    """Eight muscles along the caterpillar's belly (z = 0), four a side, each two cells long,
+    fired as a wave from head to tail (period 30 steps, half on): `(muscles, config)`."""
+    from softjax.coevo import gait_material
+    from softjax.mesh import nearest_vertex
+
+    ends = [[x0, side, 0.0] for side in (0.024, -0.024) for x0 in 0.10 - 0.065 * np.arange(4)]
+    a = nearest_vertex(body, ends)
+    b = nearest_vertex(body, np.asarray(ends) - [0.047, 0.0, 0.0])
+    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
+    muscles = physics.Muscles.create(np.stack([a, b], 1), period=30.0,
+                                     phase=(-segment % 4) * 7.5, duty=0.5)
+    return muscles, dataclasses.replace(gait_material.SIM, muscle_force=force)
+
+
+def test_a_ventral_wave_crawls_and_is_converged():
+    # Muscles that move a body are a feature: a travelling wave along the belly crawls the
+    # caterpillar forward by more than 1 cm in 10 s, the same distance (within 15 % and 2 mm)
+    # at twice the substeps. Measured: 1.69 cm at 32 substeps, 1.81 cm at 128.
+    from softjax.mesh import caterpillar
+
+    body = caterpillar("low")
+    muscles, cfg = ventral_wave(body)
+    material = physics.Material(1.0, 1.0, 0.8, 0.1)
+    runs = [sim(body, material, 600, muscles=muscles, config=dataclasses.replace(cfg, substeps=n))
+            for n in (cfg.substeps, 2 * cfg.substeps)]
+    moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
+    assert moved[0] > 0.01
+    assert moved[0] == pytest.approx(moved[1], rel=0.15, abs=0.002)
