@@ -90,7 +90,7 @@ def smoke_run(tmp_path_factory, compile_cache):
 
 
 def expected_generations(name, scheme_cfg):
-    # DESIGN.md: gait-muscle runs generations_each of each of its two populations.
+    # docs/design.md: gait-muscle runs generations_each of each of its two populations.
     return 2 * scheme_cfg["generations_each"] if name == "gait_muscle" else \
         scheme_cfg["generations"]
 

@@ -176,7 +176,7 @@ def assert_prints(grown, path):
 
 # -------------------------------------------------------------------- the paper's sizes
 def test_table2_sizes_match_the_paper():
-    # DESIGN.md: Table 2 grows to 973 tets after 20 iterations and 3163 after 40.
+    # docs/design.md: Table 2 grows to 973 tets after 20 iterations and 3163 after 40.
     grown = lsystem.grow_reference(lsystem.TABLE2, 40, lsystem.Capacity(4096, max_iterations=40))
     stages = np.asarray(grown.tets_per_iteration)
     assert stages[20] == 973 and stages[40] == 3163
@@ -252,7 +252,7 @@ def test_topology_matches_the_host_derivation():
 
 
 # -------------------------------------------------------------------- cases by hand
-# The seed's faces, by DESIGN.md: A = (v1, v2, v3), B = (v0, v3, v2), C = (v0, v1, v3),
+# The seed's faces, by docs/design.md: A = (v1, v2, v3), B = (v0, v3, v2), C = (v0, v1, v3),
 # D = (v0, v2, v1).
 SEED_FACES = {(1, 2, 3): A, (0, 3, 2): B, (0, 1, 3): C, (0, 2, 1): D}
 

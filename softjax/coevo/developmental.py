@@ -7,7 +7,7 @@ generations. The body moves by stiffness cycling (`physics.StiffnessCycle()`: fu
 stiffness, then 80 %, period 200 steps); fitness is `fitness.cycle_distance` over 4000
 steps (filtered per-cycle displacements, so toppling does not pay).
 
-Diversity (DESIGN.md, after the authors' later code), applied to the fitness used for
+Diversity (docs/design.md, after the authors' later code), applied to the fitness used for
 selection and elitism, not to the reported fitness: rank the population by fitness (best
 first, ties by index). Of two genomes with equal fitness, the lower-ranked scores 0; of two
 within `diversity_tolerance` (10 %) of each other's fitness (`|f_i - f_j| <= 0.1 *
@@ -27,7 +27,7 @@ Options:
   is the mean or the max over the stages. It costs S rollouts per genome. "final" (the
   paper's setup) evaluates the fully grown body only.
 
-An overflowed growth (more tets than `max_tets`) is evaluated as what fitted (DESIGN.md).
+An overflowed growth (more tets than `max_tets`) is evaluated as what fitted (docs/design.md).
 """
 
 from __future__ import annotations

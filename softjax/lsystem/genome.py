@@ -34,7 +34,7 @@ NUM_USED = np.array([1, 3, 4, 4], dtype=np.int32)
 _BRACKETS = {"relabel": "()", "grow": "{}", "divide": "[]", "seed": "[]"}
 LETTERS = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
 MAX_LABELS = len(LETTERS)
-# Edit distance charged for a rule whose op differs (DESIGN.md, "Developmental").
+# Edit distance charged for a rule whose op differs (docs/design.md, "Evolution").
 OP_DISTANCE = 5
 
 _TABLE2_TEXT = """\

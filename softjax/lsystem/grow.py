@@ -3,7 +3,7 @@
 `grow(genome, iterations, capacity)` is pure JAX: every buffer has a static size (a
 `Capacity`), `iterations` is traced (changing it does not recompile), and
 `jax.vmap(grow, in_axes=(0, None, None))` grows a whole population in one compiled call.
-The semantics are DESIGN.md's "Growth" section with the choices written down in
+The semantics are docs/design.md's "Growth" section with the choices written down in
 `softjax.lsystem.reference`, the plain-Python reference this module is tested against.
 
 How one iteration runs. The queue is an array of face slots (a face is slot `4 * row + k` of

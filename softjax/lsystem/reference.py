@@ -1,6 +1,6 @@
 """Reference growth: the face-encoding L-system in plain Python and NumPy, written to be read.
 
-This is the executable form of DESIGN.md's "Growth" section; `softjax.lsystem.grow` is the
+This is the executable form of docs/design.md's "Growth" section; `softjax.lsystem.grow` is the
 jittable implementation and the tests hold the two equal, tet for tet. Where the spec leaves a
 choice open, the choice is made here, in one place:
 
