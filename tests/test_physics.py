@@ -141,7 +141,7 @@ def test_sag_agrees_with_four_times_the_substeps(solver):
     # float64: at 4x the substeps float32 round-off makes a resting body jitter (measured).
     # "hybrid" here colours the mesh in jit (another colouring, another sweep order).
     with jax.enable_x64(True):
-        mesh = block(4, 4, 4, cell=0.1)
+        mesh = column(0.1)
         mesh = dataclasses.replace(mesh, vertices=mesh.vertices.astype(jnp.float64))
         if solver == "hybrid":
             mesh = dataclasses.replace(mesh, tet_colours=None, edge_colours=None)

@@ -3,6 +3,7 @@ registry entry (improvement, schedule timing, determinism, exact resume, no reco
 """
 
 import dataclasses
+import json
 import pathlib
 
 import jax
@@ -409,7 +410,8 @@ def test_registry_best_is_printable(runs):
         assert out["scheme"] == name and out["generation"] == GENERATIONS
         # The best robot of the last evaluation, as the metrics reported it.
         assert np.isclose(out["fitness"], runs(name)["history"][-1]["best"])
-        assert len(repr(out)) > 0
+        # printable means JSON: what the app writes to best/best.json reads back the same
+        assert json.loads(json.dumps(out)) == out
 
 
 # ------------------------------------------------------------------ slow scientific runs
