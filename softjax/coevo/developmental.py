@@ -79,7 +79,11 @@ class Config:
     diversity: bool = True
     diversity_tolerance: float = 0.1
     diversity_factor: float = 3.0
-    sim: physics.SimConfig = physics.SimConfig()
+    # A grown body with a tet turned inside out has failed (scores -inf): at 16 substeps the
+    # default quick run's best otherwise was such a body, rocking on its inverted tet 2.8 cm
+    # that vanished at 32 substeps; with the flag its best (1.77 cm) scores 1.88 cm at 64
+    # (seed 0, 2026-12-17; docs/physics.md, "Defaults").
+    sim: physics.SimConfig = physics.SimConfig(fail_on_inversion=True)
 
     def __post_init__(self):
         schemes.check_positive_int("population", self.population, 2)
