@@ -20,10 +20,10 @@ from softjax.physics.types import Model
 
 
 def cross(a, b):
-    """Cross product over axis 1 of `[..., 3, P]` arrays."""
-    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
-    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
-    return jnp.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+    """Cross product over axis -2 of `[..., 3, P]` arrays (the population innermost)."""
+    ax, ay, az = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    bx, by, bz = b[..., 0, :], b[..., 1, :], b[..., 2, :]
+    return jnp.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-2)
 
 
 def rest_inverse(vertices, tets):

@@ -16,14 +16,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from softjax.physics.constraints import cross
 from softjax.physics.types import Model
-
-
-def _cross(a, b):
-    """Cross product over axis -2 of `[..., 3, P]` arrays."""
-    ax, ay, az = a[..., 0, :], a[..., 1, :], a[..., 2, :]
-    bx, by, bz = b[..., 0, :], b[..., 1, :], b[..., 2, :]
-    return jnp.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-2)
 
 
 def _solve3(a, b):
@@ -55,12 +49,12 @@ def damp_deformation(model: Model, x, v, rate, dt):
     xc = jnp.sum(m * xs, 1) / total  # [S, 3, P]
     vc = jnp.sum(m * vs, 1) / total
     r = xs - xc[:, None]
-    momentum = jnp.sum(m * _cross(r, vs - vc[:, None]), 1)  # [S, 3, P]
+    momentum = jnp.sum(m * cross(r, vs - vc[:, None]), 1)  # [S, 3, P]
     rr = jnp.sum(m * r * r, (1, 2))  # [S, P]
     outer = jnp.sum(m[..., None, :] * r[:, :, :, None, :] * r[:, :, None, :, :], 1)  # [S,3,3,P]
     inertia = rr[:, None, None] * jnp.eye(3, dtype=x.dtype)[None, :, :, None] - outer
     spin = _solve3(inertia, momentum)  # [S, 3, P]
-    rigid = vc[:, None] + _cross(jnp.broadcast_to(spin[:, None], r.shape), r)
+    rigid = vc[:, None] + cross(jnp.broadcast_to(spin[:, None], r.shape), r)
     keep = jnp.exp(-rate * dt)  # [P]
     damped = rigid + (vs - rigid) * keep
     moving = (model.inv_mass > 0).reshape(s, -1)[:, :, None, None]

@@ -123,13 +123,11 @@ def init(
             period=jnp.asarray(muscles.period, dtype).T, phase=jnp.asarray(muscles.phase, dtype).T,
             duty=jnp.asarray(muscles.duty, dtype).T, active=muscles.active.T)
 
-    tet_count = rows_at_vertex(mesh.tets, tmask, num_v)
     jacobi_rows = uncoloured_rows(mesh.tet_colours, mesh.tet_mask)
     jacobi_count = rows_at_vertex(mesh.tets, jacobi_rows.astype(dtype), num_v)
     metric, det_inverse = rest_metric(x, mesh.tets)
     model = Model(mesh=mesh, inv_mass=inv_mass, mass=mass, rest_volume=vol,
                   rest_metric=metric.astype(dtype), rest_det_inverse=det_inverse.astype(dtype),
-                  tet_count=tet_count,
                   tie_count=rows_at_vertex(mesh.ties, mesh.tie_mask.astype(dtype), num_v),
                   jacobi_rows=jacobi_rows, jacobi_count=jacobi_count,
                   material=material, muscles=muscles, cycle=stiffness_cycle, config=config,

@@ -71,8 +71,8 @@ def position_rows(model: Model, params: Parameters, h):
 
 def gauss_seidel(model: Model, a, update):
     """Gauss-Seidel over the tet colours: one colour's tets share no vertex, so they are
-    solved together exactly; colours go one after another. `a` is `[V, 3, P]` (positions or
-    velocities), `update(a, idx, valid)` gives the rows' vertices and changes."""
+    solved together exactly; colours go one after another. `a` is the positions `[V, 3, P]`,
+    `update(a, idx, valid)` gives the rows' vertices and changes."""
 
     def colour(a, row):
         idx = jnp.maximum(row, 0)

@@ -246,7 +246,6 @@ class Model:
     rest_volume: Float[Array, " T"]
     rest_metric: Float[Array, "T 3 3"]  # D_m^-1 D_m^-T of each tet's rest edge matrix
     rest_det_inverse: Float[Array, " T"]  # 1 / det D_m (0 for padded rows)
-    tet_count: Float[Array, " V"]  # real tets at each vertex (at least 1), Jacobi averaging
     tie_count: Float[Array, " V"]
     jacobi_rows: Bool[Array, " T"]  # the tets the Jacobi pass projects (all, or leftovers)
     jacobi_count: Float[Array, " V"]
