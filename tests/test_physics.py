@@ -386,6 +386,19 @@ def test_different_bodies_as_one_disjoint_mesh_equal_vmap():
     assert not np.any(np.asarray(fast.failed))
 
 
+def test_uncoloured_bodies_resolve_their_solver_as_one_body_does():
+    # Grown bodies come without a colouring: the batch path colours each body and runs the
+    # hybrid solver, exactly as `simulate` does for one of them.
+    meshes = dataclasses.replace(_different_bodies(), edge_colours=None, tet_colours=None)
+    mat = physics.Material(0.9, 0.9, 0.6, 0.5)
+    fast = jax.jit(lambda m: physics.simulate_bodies(m, mat, 60))(meshes)
+    plain = jax.jit(jax.vmap(lambda m: physics.simulate(m, mat, 60)))(meshes)
+    np.testing.assert_allclose(fast.centroid, plain.centroid, atol=2e-6)
+    assert physics.layout.resolved_config(physics.SimConfig(), False).solver == "hybrid"
+    with pytest.raises(ValueError, match="tet_colours"):
+        physics.simulate_bodies(meshes, mat, 1, config=physics.SimConfig(solver="gauss_seidel"))
+
+
 def test_a_failing_body_of_a_disjoint_mesh_fails_alone():
     meshes = _different_bodies()
     # Body 1 starts 2 km away: beyond the solver's sanity bound, it fails at once.

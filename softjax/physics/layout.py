@@ -50,20 +50,32 @@ def rows_at_vertex(rows, weight, num_vertices: int):
     return jnp.maximum(jnp.zeros(num_vertices, weight.dtype).at[rows].add(per_row), 1.0)
 
 
-def resolve_solver(mesh: TetMesh, config: SimConfig) -> tuple[TetMesh, SimConfig]:
-    """The mesh and config a body is simulated with: "auto" becomes "gauss_seidel" for a
-    mesh with a tet colouring, else the mesh is coloured here (jittable) and runs "hybrid"."""
+def resolved_config(config: SimConfig, coloured: bool) -> SimConfig:
+    """The solver a body runs: "auto" becomes "gauss_seidel" for a mesh with a tet colouring
+    and "hybrid" for one without (it is coloured in `jit`, which can miss rows).
+
+    Raises:
+        ValueError: "gauss_seidel" for a mesh without a colouring.
+    """
     if config.solver == "auto":
-        if mesh.tet_colours is not None:
-            return mesh, dataclasses.replace(config, solver="gauss_seidel")
-        config = dataclasses.replace(config, solver="hybrid")
-    if mesh.tet_colours is None:
-        if config.solver == "gauss_seidel":
-            raise ValueError("SimConfig.solver='gauss_seidel' needs a mesh with tet_colours "
-                             "(TetMesh.build or mesh.colouring.with_colouring derive them); "
-                             "use 'auto' or 'hybrid', which colour it")
-        mesh = with_colouring(mesh, colour_edges=False)[0]
-    return mesh, config
+        return dataclasses.replace(config, solver="gauss_seidel" if coloured else "hybrid")
+    if config.solver == "gauss_seidel" and not coloured:
+        raise ValueError("SimConfig.solver='gauss_seidel' needs a mesh with tet_colours "
+                         "(TetMesh.build or mesh.colouring.with_colouring derive them); "
+                         "use 'auto' or 'hybrid', which colour it")
+    return config
+
+
+def colour(mesh: TetMesh) -> TetMesh:
+    """`mesh` with the tet colouring the solver makes for an uncoloured body (jittable)."""
+    return with_colouring(mesh, colour_edges=False)[0]
+
+
+def resolve_solver(mesh: TetMesh, config: SimConfig) -> tuple[TetMesh, SimConfig]:
+    """The mesh and config a body is simulated with (`resolved_config`), the mesh coloured
+    here if it has no colouring."""
+    coloured = mesh.tet_colours is not None
+    return (mesh if coloured else colour(mesh)), resolved_config(config, coloured)
 
 
 def init(
@@ -259,9 +271,12 @@ def simulate_bodies(
             raise ValueError(f"simulate_bodies shares one material: material.{n} must be a "
                              f"scalar, got shape {jnp.shape(getattr(material, n))}")
     b, v = meshes.vertices.shape[:2]
-    if meshes.tet_colours is None and config.solver != "gauss_seidel":
-        # each body alone (the tables' shapes then do not depend on the batch)
-        meshes = jax.vmap(lambda m: with_colouring(m, colour_edges=False)[0])(meshes)
+    # resolved before the bodies are laid side by side, as `simulate` resolves one body: each
+    # body coloured alone (the tables' shapes then do not depend on the batch), and an "auto"
+    # that colours them runs "hybrid" as it does there
+    config = resolved_config(config, meshes.tet_colours is not None)
+    if meshes.tet_colours is None:
+        meshes = jax.vmap(colour)(meshes)
     model, state = init(disjoint_union(meshes), material, None, stiffness_cycle, config,
                         segments=b)
     state = dataclasses.replace(state, failed=jnp.zeros((b,), bool))
