@@ -41,8 +41,8 @@ from softjax.coevo import gait_material  # noqa: E402
 from softjax.lsystem import TABLE2, grow, random_genome  # noqa: E402
 from softjax.mesh import (  # noqa: E402
     caterpillar,
+    caterpillar_ventral_muscles,
     gait_material_muscles,
-    nearest_vertex,
     place_on_ground,
 )
 from softjax.mesh.shapes import box  # noqa: E402
@@ -148,19 +148,22 @@ def cantilever_rows(substeps, frames=300):
 
 
 # ------------------------------------------------------------------ motion
+SEGMENT = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # the muscles' segments, front to back, a side
+
+
+def readme_gait(body):
+    """The README's gait: gait-material's 8 muscles, a 40-step wave from tail to head."""
+    return physics.Muscles.create(gait_material_muscles(body), period=40,
+                                  phase=(-SEGMENT % 4) * 10, duty=0.5)
+
+
 def robots():
     """The reference robots: `(name, mesh, material, muscles, cycle, steps, config)`."""
     body = caterpillar("low")
-    pairs = gait_material_muscles(body)
-    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
-    gait = physics.Muscles.create(pairs, period=40, phase=(-segment % 4) * 10, duty=0.5)
-    out = [("caterpillar (README gait)", body, physics.Material(1.0, 1.0, 0.8, 0.1), gait,
-            None, 600, gait_material.SIM)]
-    ends = [[x0, side, 0.0] for side in (0.024, -0.024) for x0 in 0.10 - 0.065 * np.arange(4)]
-    a = nearest_vertex(body, ends)
-    b = nearest_vertex(body, np.asarray(ends) - [0.047, 0.0, 0.0])
-    belly = physics.Muscles.create(np.stack([a, b], 1), period=30.0,
-                                   phase=(-segment % 4) * 7.5, duty=0.5)
+    out = [("caterpillar (README gait)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
+            readme_gait(body), None, 600, gait_material.SIM)]
+    belly = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
+                                   phase=(-SEGMENT % 4) * 7.5, duty=0.5)
     out.append(("caterpillar (ventral wave, 2 N)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
                 belly, None, 600, dataclasses.replace(gait_material.SIM, muscle_force=2.0)))
     cycle = physics.StiffnessCycle(200.0, 0.8)
@@ -211,13 +214,11 @@ def cost_rows(substeps, frames=300, population=40):
     from softjax import compiler
 
     body = caterpillar("low")
-    pairs = gait_material_muscles(body)
-    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
     rows = []
     for n in substeps:
         cfg = dataclasses.replace(gait_material.SIM, substeps=n)
         with jax.enable_x64(False):
-            gait = physics.Muscles.create(pairs, period=40, phase=(-segment % 4) * 10, duty=0.5)
+            gait = readme_gait(body)
             mats = physics.Material(*(jnp.full(population, v, jnp.float32)
                                       for v in (1.0, 1.0, 0.8, 0.1)))
             gaits = jax.tree.map(lambda a: jnp.stack([a] * population), gait)

@@ -499,13 +499,10 @@ def ventral_wave(body, force=2.0):
     """Eight muscles along the caterpillar's belly (z = 0), four a side, each two cells long,
     fired as a wave from head to tail (period 30 steps, half on): `(muscles, config)`."""
     from softjax.coevo import gait_material
-    from softjax.mesh import nearest_vertex
+    from softjax.mesh import caterpillar_ventral_muscles
 
-    ends = [[x0, side, 0.0] for side in (0.024, -0.024) for x0 in 0.10 - 0.065 * np.arange(4)]
-    a = nearest_vertex(body, ends)
-    b = nearest_vertex(body, np.asarray(ends) - [0.047, 0.0, 0.0])
     segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
-    muscles = physics.Muscles.create(np.stack([a, b], 1), period=30.0,
+    muscles = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
                                      phase=(-segment % 4) * 7.5, duty=0.5)
     return muscles, dataclasses.replace(gait_material.SIM, muscle_force=force)
 

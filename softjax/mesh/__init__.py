@@ -9,6 +9,7 @@ from softjax.mesh.io import (  # noqa: F401, E402
     surface,
 )
 from softjax.mesh.muscles import (  # noqa: F401, E402
+    caterpillar_ventral_muscles,
     gait_material_muscles,
     gait_muscle_initial,
     mirror_pairs_error,

@@ -266,3 +266,16 @@ def mirror_pairs_error(mesh: TetMesh, pairs) -> float:
         ends[:, None, 1] - mirrored[None, :, 0], axis=-1)
     distance = 0.5 * np.minimum(same, swapped)
     return float(np.mean(distance.min(axis=1)) / width)
+
+
+def caterpillar_ventral_muscles(mesh: TetMesh) -> np.ndarray:
+    """Eight muscles along the caterpillar's belly (z = 0), `i32[8, 2]` rows `(front, rear)`:
+    four a side (y = +-0.024 m), each 0.047 m (two low-resolution cells) long, their front
+    ends at x = 0.10, 0.035, -0.03, -0.095 m; rows 0..3 the left side front to back, then the
+    right. Positions are in metres for `shapes.caterpillar`'s 0.28 m body. Fired as a wave
+    from head to tail they crawl it forward (tests/test_physics.py)."""
+    ends = np.array([[x0, side, 0.0] for side in (0.024, -0.024)
+                     for x0 in 0.10 - 0.065 * np.arange(4)])
+    front = nearest_vertex(mesh, ends)
+    rear = nearest_vertex(mesh, ends - [0.047, 0.0, 0.0])
+    return np.stack([front, rear], 1).astype(np.int32)
