@@ -4,16 +4,23 @@ The GIF is an orthographic side view of the exposed surface triangles, drawn wit
 (painter's algorithm, back faces culled, Lambert shading): no display, no OpenGL, a few
 milliseconds a frame. The camera looks at the body from its right-hand side relative to the
 direction it travelled, slightly from above, so forward motion is to the right; the ground
-carries a tick every 5 cm and a red line marks where the centroid started.
+carries a tick every 5 cm from the start, labelled in cm, and a red line marks where the
+centroid started. Text is drawn in DejaVu Sans (the TrueType font matplotlib ships; Pillow's
+built-in bitmap font runs words together).
+
+`write_viewer` and `write_generations_viewer` write the interactive pages (`softjax.viz`):
+`viewer.html`, the best robot's rollout, and `viewer_generations.html`, the best robots of
+several generations side by side on one timeline.
 """
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from softjax import mesh as meshlib
 from softjax import physics
@@ -23,6 +30,13 @@ _LIGHT = np.array([0.3, -0.5, 0.8])
 _BODY = np.array([90, 140, 200], float)
 _MUSCLE_ON = (215, 40, 40)
 _MUSCLE_OFF = (70, 70, 70)
+
+
+@functools.lru_cache(maxsize=4)
+def _font(size: int):
+    from matplotlib import font_manager
+
+    return ImageFont.truetype(font_manager.findfont("DejaVu Sans"), size)
 
 
 def _camera(forward_xy):
@@ -93,11 +107,11 @@ def render_gif(mesh, frames, path, frame_steps, centroid, dt: float, *, muscles=
     corners = np.array([a * right + b * side for a in (x0, x1) for b in (s_lo, s_hi)])
     ys = np.concatenate([pts @ up, corners @ up])
     y0, y1 = ys.min(), ys.max()
-    top_text, margin = 20, 10
+    top_text, bottom_text, margin = 20, 14, 10
     scale = min((width - 2 * margin) / max(x1 - x0, 1e-6),
-                (height - 2 * margin - top_text) / max(y1 - y0, 1e-6))
+                (height - 2 * margin - top_text - bottom_text) / max(y1 - y0, 1e-6))
     ox = 0.5 * width - scale * 0.5 * (x0 + x1)
-    oy = 0.5 * (height + top_text) + scale * 0.5 * (y0 + y1)
+    oy = 0.5 * (height + top_text - bottom_text) + scale * 0.5 * (y0 + y1)
 
     def screen(p):
         return [tuple(q) for q in np.stack([ox + scale * (p @ right), oy - scale * (p @ up)],
@@ -105,15 +119,27 @@ def render_gif(mesh, frames, path, frame_steps, centroid, dt: float, *, muscles=
 
     start = centroid[0] @ right
     flat = np.array([1.0, 1.0, 0.0])
+    font = _font(11)
+    # Ticks every 5 cm from the start line, labelled below the ground's near edge.
+    near = s_lo if (s_lo * side) @ up < (s_hi * side) @ up else s_hi
+    ticks = [k for k in range(int(np.ceil((x0 - start) / 0.05)),
+                              int(np.floor((x1 - start) / 0.05)) + 1)]
+    label_every = max(1, int(np.ceil(42 / (scale * 0.05))))  # labels >= 42 px apart
     images = []
     for i, x in enumerate(frames):
         img = Image.new("RGB", (width, height), (248, 248, 245))
         draw = ImageDraw.Draw(img)
         # Ground at z = 0 under the body, a tick every 5 cm, the start line in red.
         draw.polygon(screen(corners[[0, 2, 3, 1]]), fill=(225, 222, 210))
-        for tick in np.arange(np.ceil(x0 / 0.05) * 0.05, x1, 0.05):
+        for k in ticks:
+            tick = start + 0.05 * k
             draw.line(screen(np.stack([tick * right + s_lo * side, tick * right + s_hi * side])),
                       fill=(185, 180, 165), width=1)
+            if k % label_every:
+                continue
+            (px, py), = screen(tick * right + near * side)
+            draw.text((px, py + 2), f"{5 * k:+d} cm" if k else "0", fill=(110, 105, 95),
+                      font=font, anchor="mt")
         draw.line(screen(np.stack([start * right + s_lo * side, start * right + s_hi * side])),
                   fill=(200, 40, 40), width=2)
         step = min(int(frame_steps[i]), len(centroid) - 1)
@@ -138,8 +164,9 @@ def render_gif(mesh, frames, path, frame_steps, centroid, dt: float, *, muscles=
                 draw.line(screen(x[pair]), fill=_MUSCLE_ON if on else _MUSCLE_OFF,
                           width=3 if on else 1)
         moved = (centroid[step] - centroid[0]) @ right
-        draw.text((6, 4), f"{title}  t = {step * dt:5.1f} s  moved {100 * moved:+.1f} cm",
-                  fill=(20, 20, 20))
+        head = f"{title}    " if title else ""
+        draw.text((6, 4), f"{head}t = {step * dt:.1f} s    moved {100 * moved:+.1f} cm",
+                  fill=(20, 20, 20), font=font)
         images.append(np.asarray(img))
     iio.imwrite(Path(path), np.stack(images), duration=1000.0 / fps, loop=0)
     if strip_path is not None:
