@@ -3,7 +3,13 @@
 Metrics are one row per generation of flat scalars (the scalar entries of the scheme's
 metrics plus a few derived ones); the arrays (per-individual fitness, genomes) stay in the
 checkpoints. Plots use matplotlib's Agg backend (headless) and are redrawn from
-`metrics.jsonl` at the end of a run, so a resumed run's plots cover the whole run.
+`metrics.jsonl` at the end of a run, so a resumed run's plots cover the whole run. Their
+fitness axes are in m, cm or mm, whichever keeps the numbers readable (`length_unit`), and
+their generation axes have integer ticks.
+
+`generations.jsonl` holds the best individual of every generation (`BestLog`), a line of
+JSON each (a few hundred bytes for a gait, a few kB for a grammar), for the page of the best
+robots of several generations (`experiments.render.write_generations_viewer`).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from softjax import physics  # noqa: E402
 
@@ -139,6 +146,36 @@ class MetricsLog:
             self._write_csv()
 
 
+class BestLog:
+    """`generations.jsonl`: the best individual (`entry.best(state, config)`) after every
+    generation, one JSON object a line, appended as the run goes.
+
+    Each line is `best(state, config)` after one generation; its `generation` field is the
+    generations done (the generation that produced it, counted from 1). On resume from the
+    checkpoint after generation `start_generation`, lines of later generations are dropped,
+    as `MetricsLog` does. A run older than this file has none, or too few lines: it is not
+    refused, and the generations page shows the generations the file holds.
+    """
+
+    def __init__(self, run_dir, start_generation: int = 0, write: bool = True):
+        self.path = Path(run_dir) / "generations.jsonl"
+        self.write = write
+        if not write:
+            return
+        kept = [r for r in read_rows(self.path) if r.get("generation", 0) <= start_generation]
+        tmp = self.path.with_suffix(".jsonl.tmp")
+        with open(tmp, "w") as f:
+            for row in kept:
+                f.write(json.dumps(_jsonable(row)) + "\n")
+        os.replace(tmp, self.path)
+
+    def append(self, best: dict) -> None:
+        if not self.write:
+            return
+        with open(self.path, "a") as f:
+            f.write(json.dumps(_jsonable(best)) + "\n")
+
+
 def _columns(rows) -> list[str]:
     """Union of the rows' keys, `generation` first, in first-seen order."""
     columns = {"generation": None}
@@ -208,6 +245,24 @@ def _fmt(x):
 
 
 # -------------------------------------------------------------------- plots
+def length_unit(values) -> tuple[float, str]:
+    """`(factor, unit)` to show lengths in metres as m, cm or mm: mm below 1 cm, cm below
+    1 m, else m (by the largest finite magnitude; m when there is none)."""
+    finite = np.abs(np.asarray(values, float))
+    finite = finite[np.isfinite(finite)]
+    top = float(finite.max()) if finite.size else 1.0
+    if top < 0.01:
+        return 1000.0, "mm"
+    if top < 1.0:
+        return 100.0, "cm"
+    return 1.0, "m"
+
+
+def _generation_axis(ax) -> None:
+    ax.set_xlabel("generation")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
 def _column(rows, key):
     return np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
 
@@ -230,13 +285,15 @@ def plot_fitness(name: str, rows, path, title: str | None = None) -> None:
     (Fig. 9 and 11 for gait-material; Fig. 14 style, with the iterations, for
     developmental)."""
     g = _column(rows, "generation")
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    fig, ax = plt.subplots(figsize=(8.5, 4), dpi=110)
     colours = ("tab:blue", "tab:orange", "tab:green")
-    for prefix, colour in zip(POPULATIONS[name], colours, strict=False):
+    curves = [(prefix, _column(rows, f"{prefix}best"), _column(rows, f"{prefix}mean"))
+              for prefix in POPULATIONS[name]]
+    scale, unit = length_unit(np.concatenate([c for _, b, m in curves for c in (b, m)]))
+    for (prefix, best, mean), colour in zip(curves, colours, strict=False):
         label = prefix.rstrip("_") or "population"
-        ax.plot(g, _column(rows, f"{prefix}best"), color=colour, lw=1.8, label=f"{label} best")
-        ax.plot(g, _column(rows, f"{prefix}mean"), color=colour, lw=1, ls="--",
-                label=f"{label} mean")
+        ax.plot(g, scale * best, color=colour, lw=1.8, label=f"{label} best")
+        ax.plot(g, scale * mean, color=colour, lw=1, ls="--", label=f"{label} mean")
     switches, what = _switches(name, rows)
     for i, s in enumerate(switches):
         ax.axvline(s - 0.5, color="tab:red", lw=0.8, alpha=0.7, label=what if i == 0 else None)
@@ -255,11 +312,13 @@ def plot_fitness(name: str, rows, path, title: str | None = None) -> None:
             twin.set_ylabel("growth iterations", color="grey")
         else:
             default_title += f" ({int(iterations[0])} growth iterations)"
-    ax.set_xlabel("generation")
-    ax.set_ylabel("fitness (m)")
+    _generation_axis(ax)
+    ax.set_ylabel(f"fitness ({unit})")
     ax.set_title(title or default_title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    # Outside the axes, right of the plot (and of the iterations axis): it covers no curve.
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.1 if name == "developmental"
+                                                            else 1.02, 1.0), borderaxespad=0)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -277,10 +336,12 @@ def plot_materials(rows, path) -> None:
     top.set_title("gait_material: material of the best per generation")
     top.legend(fontsize=8, ncol=2)
     top.grid(alpha=0.3)
-    bottom.plot(g, _column(rows, "material_best"), color="k", label="material population best")
-    bottom.plot(g, _column(rows, "best"), color="grey", lw=0.8, label="best of both")
-    bottom.set_xlabel("generation")
-    bottom.set_ylabel("fitness (m)")
+    material_best, best = _column(rows, "material_best"), _column(rows, "best")
+    scale, unit = length_unit(np.concatenate([material_best, best]))
+    bottom.plot(g, scale * material_best, color="k", label="material population best")
+    bottom.plot(g, scale * best, color="grey", lw=0.8, label="best of both")
+    _generation_axis(bottom)
+    bottom.set_ylabel(f"fitness ({unit})")
     bottom.legend(fontsize=8)
     bottom.grid(alpha=0.3)
     fig.tight_layout()
@@ -290,13 +351,21 @@ def plot_materials(rows, path) -> None:
 
 def plot_curves(curves: dict, path, title: str, xlabel="generation", ylabel="best fitness (m)",
                 marks=None) -> None:
-    """Several labelled `(x, y)` curves on one axis (reproductions)."""
+    """Several labelled `(x, y)` curves on one axis (reproductions). A `ylabel` ending in
+    "(m)" is a length: it is shown in m, cm or mm (`length_unit`)."""
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    scale = 1.0
+    if ylabel.endswith("(m)"):
+        scale, unit = length_unit(np.concatenate([np.ravel(y) for _, y in curves.values()])
+                                  if curves else [])
+        ylabel = f"{ylabel[:-3]}({unit})"
     for label, (x, y) in curves.items():
-        ax.plot(x, y, label=str(label), lw=1.5)
+        ax.plot(x, scale * np.asarray(y, float), label=str(label), lw=1.5)
     for i, (x, colour) in enumerate(marks or []):
         ax.axvline(x, color=colour, lw=1, label="iteration limit" if i == 0 else None)
     ax.set_xlabel(xlabel)
+    if xlabel in ("generation", "growth iterations"):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
