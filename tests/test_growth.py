@@ -166,7 +166,7 @@ def assert_closed(grown):
 
 def assert_prints(grown, path):
     """`mesh.save_stl` writes a closed surface that encloses the tets' volume."""
-    M.save_stl(grown.mesh, path)
+    M.save_stl(grown.mesh, path, unit="m")
     printed = trimesh.load(path, file_type="stl")
     assert printed.is_watertight and printed.is_winding_consistent
     volume = signed_volumes(np.asarray(grown.mesh.vertices),

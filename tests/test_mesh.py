@@ -15,6 +15,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from softjax import mesh as M
+from softjax.mesh import io as mesh_io
 from softjax.mesh import shapes
 from softjax.mesh.tetmesh import TET_FACES, signed_volumes
 
@@ -394,10 +395,20 @@ def test_surface_with_hanging_nodes_is_watertight(depth, num_ties):
 def test_save_stl_round_trip(tmp_path):
     mesh = body("caterpillar", "low")
     path = tmp_path / "caterpillar.stl"
-    M.save_stl(mesh, path)
+    M.save_stl(mesh, path)  # millimetres by default, and the header says so
     loaded = trimesh.load(path, force="mesh")
     assert loaded.is_watertight
-    assert loaded.volume == pytest.approx(signed_volumes(*np_mesh(mesh)).sum(), rel=1e-5)
+    volume = signed_volumes(*np_mesh(mesh)).sum()  # m^3
+    assert loaded.volume == pytest.approx(1e9 * volume, rel=1e-5)
+    assert mesh_io.stl_unit(path) == "mm"
+    rest = np.asarray(mesh.vertices)[np.asarray(mesh.vertex_mask)]
+    np.testing.assert_allclose(loaded.extents, 1000 * np.ptp(rest, axis=0), rtol=1e-5)
+    M.save_stl(mesh, tmp_path / "metres.stl", unit="m")
+    assert mesh_io.stl_unit(tmp_path / "metres.stl") == "m"
+    assert trimesh.load(tmp_path / "metres.stl", force="mesh").volume == \
+        pytest.approx(volume, rel=1e-5)
+    with pytest.raises(ValueError, match="unit must be one of .* got 'inch'"):
+        M.save_stl(mesh, tmp_path / "never.stl", unit="inch")
     hanging = tmp_path / "hanging.stl"
     M.save_stl(hanging_mesh(2), hanging)
     assert trimesh.load(hanging, force="mesh").is_watertight

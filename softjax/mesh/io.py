@@ -219,17 +219,51 @@ def surface(mesh: TetMesh, positions=None) -> trimesh.Trimesh:
 
 
 # -------------------------------------------------------------------- export
-def save_stl(mesh: TetMesh, path, positions=None) -> None:
-    """Write the watertight surface as a binary STL (metres).
+STL_UNITS = {"mm": 1000.0, "cm": 100.0, "m": 1.0}  # unit: its length in metres^-1
+
+
+def save_stl(mesh: TetMesh, path, positions=None, unit: str = "mm") -> None:
+    """Write the watertight surface as a binary STL, in millimetres unless `unit` says
+    otherwise (slicers read STL numbers as millimetres; the mesh is in metres).
+
+    The 80-byte header names the unit, e.g. `softjax surface; units: mm (metres x 1000)`.
+
+    Args:
+        mesh: an unbatched `TetMesh`.
+        path: the file to write.
+        positions: optional positions to write instead of the rest ones (metres).
+        unit: "mm" (default), "cm" or "m".
 
     Raises:
-        ValueError: the surface is not watertight (it would not print).
+        ValueError: an unknown unit, or the surface is not watertight (it would not print).
     """
+    if unit not in STL_UNITS:
+        raise ValueError(f"unit must be one of {tuple(STL_UNITS)}, got {unit!r}")
     surf = surface(mesh, positions)
     if not surf.is_watertight:
         raise ValueError(f"the surface of the mesh is not watertight; refusing to write "
                          f"{os.fspath(path)!r}")
-    surf.export(os.fspath(path), file_type="stl")
+    scale = STL_UNITS[unit]
+    surf.apply_scale(scale)
+    data = bytearray(trimesh.exchange.stl.export_stl(surf))
+    # Not starting with "solid": some readers take such a header for an ASCII STL.
+    data[:80] = f"softjax surface; units: {unit} (metres x {scale:g})".encode().ljust(80)
+    with open(path, "wb") as f:
+        f.write(bytes(data))
+
+
+def stl_unit(path) -> str:
+    """The unit a softjax STL's header names ("mm", "cm" or "m").
+
+    Raises:
+        ValueError: the header names none (not written by `save_stl`).
+    """
+    with open(path, "rb") as f:
+        header = f.read(80).decode("ascii", "replace")
+    for unit in STL_UNITS:
+        if header.startswith(f"softjax surface; units: {unit} "):
+            return unit
+    raise ValueError(f"{os.fspath(path)!r} has no softjax unit header (got {header.strip()!r})")
 
 
 def _compact(mesh: TetMesh, positions):
