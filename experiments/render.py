@@ -15,6 +15,7 @@ several generations side by side on one timeline.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -193,3 +194,105 @@ def save_paraview(mesh, frames, times, folder, stem: str = "rollout") -> list[Pa
     pvd = folder / f"{stem}.pvd"
     meshlib.save_pvd(paths, times, pvd)
     return paths + [pvd]
+
+
+# -------------------------------------------------------------------- interactive pages
+VIEWER = "viewer.html"
+GENERATIONS_VIEWER = "viewer_generations.html"
+
+
+def robot_clip(robot, rollout, frame_steps, label: str = ""):
+    """The `softjax.viz.Clip` of a robot's rollout (`experiments.robots`): its muscles
+    (gait schemes) or its stiffness cycle (developmental)."""
+    from softjax import viz
+
+    return viz.clip(robot.mesh, rollout.frames, frame_steps, rollout.centroid, robot.sim.dt,
+                    muscles=robot.muscles, stiffness_cycle=robot.cycle, label=label)
+
+
+def pick_generations(history: list[dict], count: int = 6) -> list[dict]:
+    """Up to `count` of the bests in `history` (one per generation, in order), evenly
+    spaced, the first and the last always among them.
+
+    Raises:
+        ValueError: `count` < 2.
+    """
+    if not (isinstance(count, int) and count >= 2):
+        raise ValueError(f"count must be an int >= 2, got {count!r}")
+    if len(history) <= count:
+        return list(history)
+    return [history[i] for i in np.unique(np.linspace(0, len(history) - 1, count).round()
+                                          .astype(int))]
+
+
+def export_settings(render_conf, horizon: int) -> tuple[int, int]:
+    """`(steps, record_every)` of the exported rollout: `render.steps` (None: the
+    evaluation `horizon`) sampled about `render.frames` times."""
+    steps = render_conf.steps or horizon
+    return steps, max(1, steps // max(render_conf.frames, 1))
+
+
+@dataclasses.dataclass(frozen=True)
+class Done:
+    """What `robots.best_robot` reads of a state: the generations done (developmental
+    growth depends on it)."""
+
+    generation: int
+
+
+def _fitness_text(x) -> str:
+    from experiments import outputs
+
+    if x is None or not np.isfinite(x):
+        return "failed"
+    scale, unit = outputs.length_unit([x])
+    return f"{scale * x:.2f} {unit}"
+
+
+def write_viewers(name: str, config, robot, rollout, frame_steps, folder, *, title: str,
+                  history, steps: int, record_every: int, generations: int = 6) -> dict:
+    """`folder/viewer.html` (the best robot's rollout) and, from the run's
+    `generations.jsonl` (`history`), `folder/viewer_generations.html`: the bests of up to
+    `generations` generations, each simulated as the best was (same steps and frames),
+    side by side on one timeline.
+
+    Returns:
+        `{"files": [names written in folder], "viewer": {...}}`: the pages, their sizes in
+        bytes, the frames kept, and the generations shown (or why there is no page of them:
+        a history of fewer than two generations, e.g. a run older than generations.jsonl).
+    """
+    import logging
+
+    from experiments import outputs, robots
+    from softjax import viz
+
+    log = logging.getLogger("experiments")
+    folder = Path(folder)
+    fig = viz.figure(robot_clip(robot, rollout, frame_steps, label="best"), title=title)
+    size = viz.write_html(fig, folder / VIEWER, page_title=title)
+    info = {"page": f"best/{VIEWER}", "bytes": size, "frames": len(fig.frames)}
+    files = [VIEWER]
+    bests = outputs.read_rows(history)
+    picks = pick_generations(bests, generations) if len(bests) >= 2 else []
+    if not picks:
+        info["generations_page"] = None
+        info["generations_note"] = (f"{history} holds {len(bests)} generation(s); the "
+                                    f"generations page needs at least 2")
+        log.warning("no %s: %s", GENERATIONS_VIEWER, info["generations_note"])
+        return {"files": files, "viewer": info}
+    clips = []
+    for best in picks:
+        g = int(best["generation"])
+        one = robots.best_robot(name, Done(g), config, best)
+        out, _ = robots.rollout(one, steps, record_every)
+        steps_of = np.arange(len(out.frames)) * record_every
+        clips.append(robot_clip(one, out, steps_of, label=f"generation {g}: "
+                                f"{_fitness_text(best.get('fitness'))}"))
+    shown = [int(b["generation"]) for b in picks]
+    page_title = f"{title}: the best of generations {', '.join(map(str, shown))}"
+    fig = viz.figure(clips, title=page_title, height=720)
+    size = viz.write_html(fig, folder / GENERATIONS_VIEWER, page_title=page_title)
+    info.update(generations_page=f"best/{GENERATIONS_VIEWER}", generations_bytes=size,
+                generations_frames=len(fig.frames), generations=shown)
+    files.append(GENERATIONS_VIEWER)
+    return {"files": files, "viewer": info}

@@ -16,9 +16,10 @@ What is drawn:
   - the centroid's track on the ground (grey), the centroid now (a black dot) and the start
     line (red, through the first centroid, across the direction of travel);
   - the ground at z = 0 with a line every 5 cm.
-Each clip is turned about the vertical through its first centroid so that it travels along
-+x (forward to the right, as in the GIF), and several clips are laid out side by side in
-lanes along y, all on one timeline, so that robots of several generations race each other.
+Each clip that moved at least 1 cm is turned about the vertical through its first centroid
+so that it travels along +x (forward to the right, as in the GIF); several clips are laid
+out side by side in lanes along y, all on one timeline, so that robots of several
+generations race each other.
 Coordinates are shown in centimetres.
 
 Size. plotly.js is about 4.8 MB; what else a page holds is almost all the frames' vertex
@@ -157,11 +158,15 @@ def muscle_firing(muscles, steps) -> np.ndarray:
 
 
 # -------------------------------------------------------------------- layout of the scene
+TURN_ABOVE = 0.01  # m: a clip is turned to travel along +x only if it moved this far
+
+
 def _heading(centroid) -> np.ndarray:
-    """Unit horizontal direction of travel, first to last centroid (+x if it barely moved)."""
+    """Unit horizontal direction of travel, first to last centroid; +x (no turn) if it moved
+    less than `TURN_ABOVE` (the direction of a near-standstill is noise)."""
     d = centroid[-1, :2] - centroid[0, :2]
     n = float(np.linalg.norm(d))
-    return d / n if n > 1e-6 else np.array([1.0, 0.0])
+    return d / n if n >= TURN_ABOVE else np.array([1.0, 0.0])
 
 
 @dataclasses.dataclass
@@ -169,11 +174,11 @@ class _Placed:
     """A clip turned to travel along +x from x = 0 and shifted into its lane (metres)."""
 
     clip: Clip
-    forward: np.ndarray  # the heading the clip was turned from
+    turned: bool  # turned so that it travels along +x
     transform: object  # f[..., 3] -> f[..., 3]
     vertices: np.ndarray
     track: np.ndarray  # the centroid at every step, placed
-    moved: np.ndarray  # forward distance of the centroid at every step, m
+    moved: np.ndarray  # horizontal distance of the centroid from its start, every step, m
 
 
 def _place(clips) -> list[_Placed]:
@@ -195,7 +200,9 @@ def _place(clips) -> list[_Placed]:
             return turn(p) + shift
 
         track = transform(c.centroid)
-        placed.append(_Placed(c, u, transform, v + shift, track, track[:, 0] - track[0, 0]))
+        moved = np.hypot(*(c.centroid[:, :2] - c.centroid[0, :2]).T)
+        turned = bool(moved[-1] >= TURN_ABOVE)  # as _heading decides
+        placed.append(_Placed(c, turned, transform, v + shift, track, moved))
     return placed
 
 
@@ -304,9 +311,11 @@ def figure(clips, *, title: str = "", frame_bytes: int = FRAME_BYTES,
                                    line=dict(color="rgb(90, 90, 90)", width=3),
                                    legendgroup="track", showlegend=n == 0, hoverinfo="skip"))
         if len(clips) > 1 and c.label:
-            static.append(go.Scatter3d(x=_cm([x0]), y=_cm([0.5 * (ly0 + ly1)]),
-                                       z=_cm([0.0]), mode="text", text=[c.label],
-                                       textposition="middle right", showlegend=False,
+            above = p.vertices[..., 2].max() + 0.01
+            static.append(go.Scatter3d(x=_cm([p.vertices[0, :, 0].min()]),
+                                       y=_cm([0.5 * (ly0 + ly1)]), z=_cm([above]),
+                                       mode="text", text=[c.label],
+                                       textposition="top right", showlegend=False,
                                        hoverinfo="skip", textfont=dict(size=13)))
 
     # Animated traces, per clip: body, muscles firing, muscles idle, centroid now.
@@ -329,22 +338,26 @@ def figure(clips, *, title: str = "", frame_bytes: int = FRAME_BYTES,
             out.append(go.Scatter3d(x=now[:1], y=now[1:2], z=now[2:]))
         return out
 
+    top = max(float(p.moved.max()) for p in placed)
+    scale, unit = (1000.0, "mm") if top < 0.01 else (100.0, "cm")
+
     def readout(i):
         step = int(first.steps[i])
-        parts = [f"frame {int(np.searchsorted(kept, i)) + 1}/{len(kept)}",
+        parts = [f"<b>{title}</b>   " if title else "",
+                 f"frame {int(np.searchsorted(kept, i)) + 1}/{len(kept)}",
                  f"t = {step * dt:.2f} s"]
         for p in placed:
             c = p.clip
             name = f"{c.label}: " if len(clips) > 1 and c.label else ""
-            text = f"{name}moved {100 * p.moved[step]:+.2f} cm"
+            text = f"{name}moved {scale * p.moved[step]:.2f} {unit}"
             if c.firing is not None:
                 text += f", {int(c.firing[i].sum())}/{c.firing.shape[1]} muscles firing"
             if c.stiffness is not None:
                 text += f", stiffness {100 * c.stiffness[i]:.0f} %"
             parts.append(text)
-        return dict(text="   ".join(parts[:2]) + "<br>" + "<br>".join(parts[2:]),
+        return dict(text=parts[0] + "   ".join(parts[1:3]) + "<br>" + "<br>".join(parts[3:]),
                     x=0.0, y=1.0, xref="paper", yref="paper", xanchor="left",
-                    yanchor="top", showarrow=False, align="left",
+                    yanchor="bottom", showarrow=False, align="left",
                     font=dict(size=13, family="monospace"))
 
     base = []  # the animated traces' full definitions at the first frame
@@ -403,13 +416,15 @@ def figure(clips, *, title: str = "", frame_bytes: int = FRAME_BYTES,
                 showspikes=False)
     scene = dict(
         aspectmode="data",
-        xaxis=dict(title="forward (cm)", range=[100 * x0, 100 * x1], **axis),
+        xaxis=dict(title="forward (cm)" if all(p.turned for p in placed) else "x (cm)",
+                   range=[100 * x0, 100 * x1], **axis),
         yaxis=dict(title="side (cm)", range=[100 * y0, 100 * y1], **axis),
         zaxis=dict(title="up (cm)", range=[0.0, 100 * (hi[2] + pad)], **axis),
-        camera=dict(eye=dict(x=0.35, y=-1.6, z=0.75), up=dict(x=0, y=0, z=1)))
+        camera=dict(eye=dict(x=0.5, y=-2.2, z=1.1) if len(clips) == 1 else
+                    dict(x=0.4, y=-2.3, z=2.3), up=dict(x=0, y=0, z=1)))
     fig = go.Figure(data=static + base, frames=frames)
-    fig.update_layout(title=dict(text=title, x=0.5), height=height, scene=scene,
-                      margin=dict(l=0, r=0, t=90 if title else 70, b=90),
+    fig.update_layout(height=height, scene=scene,  # the title heads the readout
+                      margin=dict(l=0, r=0, t=14 + 18 * (1 + len(clips)), b=90),
                       annotations=[readout(kept[0])], sliders=[slider],
                       updatemenus=[buttons],
                       legend=dict(x=1.0, xanchor="right", y=1.0, bgcolor="rgba(255,255,255,0.7)"),
@@ -425,8 +440,14 @@ def write_html(fig, path, *, max_bytes: int = PAGE_LIMIT_BYTES, page_title: str 
         ValueError: the page came out larger than `max_bytes` (the file is removed).
     """
     path = Path(path)
-    html = fig.to_html(include_plotlyjs=True, full_html=True, auto_play=False,
-                       div_id="softjax-viewer", config=dict(displaylogo=False, responsive=True))
+    height = fig.layout.height
+    fig.layout.height = None  # the page fills the window instead
+    try:
+        html = fig.to_html(include_plotlyjs=True, full_html=True, auto_play=False,
+                           div_id="softjax-viewer", default_height="94vh",
+                           config=dict(displaylogo=False, responsive=True))
+    finally:
+        fig.layout.height = height
     if page_title:
         import html as htmllib
 
