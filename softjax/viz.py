@@ -26,10 +26,10 @@ Size. plotly.js is about 4.8 MB; what else a page holds is almost all the frames
 positions. They are stored as float32 (plotly's base64 typed arrays, 4 bytes a coordinate:
 about 1/10 mm resolution at 1 m, far below what the eye sees), only for the vertices of the
 surface, and the number of frames is thinned evenly (the first and the last always kept) so
-that the frames take at most `frame_bytes` (default 4 MB). An 800-frame rollout of the
-1030-tet caterpillar keeps about 590 of its frames and writes a page of about 9.3 MB; the
-written page is checked against `max_bytes` (10 MB) and an oversized one is an error, not
-a warning.
+that the frames take at most `frame_bytes` (default 4 MB); no other quantisation. Measured
+(tests/test_viewer.py, 800 frames, ten muscles): a 1000-tet box (222 surface vertices) keeps
+712 frames in 8.7 MB, the 1030-tet caterpillar (438 surface vertices) 441 frames in 9.0 MB.
+The written page is checked against `max_bytes` (10 MB): an oversized one is an error.
 """
 
 from __future__ import annotations
@@ -419,7 +419,7 @@ def figure(clips, *, title: str = "", frame_bytes: int = FRAME_BYTES,
         xaxis=dict(title="forward (cm)" if all(p.turned for p in placed) else "x (cm)",
                    range=[100 * x0, 100 * x1], **axis),
         yaxis=dict(title="side (cm)", range=[100 * y0, 100 * y1], **axis),
-        zaxis=dict(title="up (cm)", range=[0.0, 100 * (hi[2] + pad)], **axis),
+        zaxis=dict(title="up (cm)", range=[0.0, 100 * (hi[2] + pad)], nticks=3, **axis),
         camera=dict(eye=dict(x=0.5, y=-2.2, z=1.1) if len(clips) == 1 else
                     dict(x=0.4, y=-2.3, z=2.3), up=dict(x=0, y=0, z=1)))
     fig = go.Figure(data=static + base, frames=frames)
