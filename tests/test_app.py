@@ -163,13 +163,27 @@ def test_smoke_run_writes_every_output(smoke_run, name):
         muscles = 10 if name == "gait_muscle" else 8
         assert len([ln for ln in text.splitlines() if ln.strip()[:1].isdigit()]) == muscles
 
-    # STL: closed and of positive volume; for the caterpillar, the volume of its tets.
+    # STL: closed and of positive volume, in millimetres (the header says so); for the
+    # caterpillar, the volume of its tets (m^3 x 1e9).
     stl = trimesh.load(folder / "best" / "body.stl", force="mesh")
     assert stl.is_watertight and stl.volume > 0
+    assert meshlib.io.stl_unit(folder / "best" / "body.stl") == "mm"
     if name != "developmental":
         body = meshlib.caterpillar("low")
         volume = float(physics.volume(body))
-        assert stl.volume == pytest.approx(volume, rel=1e-4)
+        assert stl.volume == pytest.approx(1e9 * volume, rel=1e-4)
+
+    # The viewer pages, linked from summary.json: self-contained, at most 10 MB, the
+    # generations page showing the first generation's best and the last's.
+    viewer = summary["viewer"]
+    for page, size in ((viewer["page"], viewer["bytes"]),
+                       (viewer["generations_page"], viewer["generations_bytes"])):
+        assert page in summary["files"] and (folder / page).stat().st_size == size <= 10e6
+    assert viewer["frames"] == viewer["generations_frames"] == summary["render"]["frames"]
+    assert viewer["generations"][0] == 1 and viewer["generations"][-1] == total
+    history = outputs.read_rows(folder / "generations.jsonl")
+    assert [b["generation"] for b in history] == list(range(1, total + 1))
+    assert history[-1] == best
 
     # GIF and ParaView series: the same frames, times increasing, frame 0 at rest.
     gif = iio.imread(folder / "best" / "rollout.gif", index=None)
@@ -243,6 +257,8 @@ def test_killed_run_resumes_to_the_unbroken_result(smoke_run, tmp_path, compile_
         assert sum(1 for _ in f) == total + 1
     assert json.loads((killed / "best" / "best.json").read_text()) == \
         json.loads((unbroken / "best" / "best.json").read_text())
+    assert outputs.read_rows(killed / "generations.jsonl") == \
+        outputs.read_rows(unbroken / "generations.jsonl")  # no generation twice or missing
 
 
 @pytest.mark.parametrize("override, difference", [
