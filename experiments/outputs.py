@@ -304,12 +304,14 @@ def plot_fitness(name: str, rows, path, title: str | None = None) -> None:
                             xycoords=("data", "axes fraction"), xytext=(2, -12),
                             textcoords="offset points", fontsize=8, color="tab:red")
     default_title = f"{name}: fitness per generation"
+    twin_axis = False  # the growth iterations' axis on the right
     if name == "developmental":
         iterations = _column(rows, "iterations")
         if np.nanmin(iterations) != np.nanmax(iterations):  # a schedule: show it
             twin = ax.twinx()
             twin.step(g, iterations, where="mid", color="grey", lw=0.8, alpha=0.6)
             twin.set_ylabel("growth iterations", color="grey")
+            twin_axis = True
         else:
             default_title += f" ({int(iterations[0])} growth iterations)"
     _generation_axis(ax)
@@ -317,8 +319,8 @@ def plot_fitness(name: str, rows, path, title: str | None = None) -> None:
     ax.set_title(title or default_title)
     ax.grid(alpha=0.3)
     # Outside the axes, right of the plot (and of the iterations axis): it covers no curve.
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.1 if name == "developmental"
-                                                            else 1.02, 1.0), borderaxespad=0)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.1 if twin_axis else 1.02, 1.0),
+              borderaxespad=0)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
