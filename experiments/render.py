@@ -211,17 +211,24 @@ def robot_clip(robot, rollout, frame_steps, label: str = ""):
 
 
 def pick_generations(history: list[dict], count: int = 6) -> list[dict]:
-    """Up to `count` of the bests in `history` (one per generation, in order), evenly
-    spaced, the first and the last always among them.
+    """Up to `count` of the bests in `history` (one per generation, in order): the first,
+    the last, and between them, evenly spaced, generations whose best differs from the
+    generation's before (a best carried over unchanged would show the same robot twice).
 
     Raises:
         ValueError: `count` < 2.
     """
     if not (isinstance(count, int) and count >= 2):
         raise ValueError(f"count must be an int >= 2, got {count!r}")
-    if len(history) <= count:
-        return list(history)
-    return [history[i] for i in np.unique(np.linspace(0, len(history) - 1, count).round()
+
+    def robot(best):
+        return {k: v for k, v in best.items() if k not in ("generation", "fitness")}
+
+    changed = [b for i, b in enumerate(history)
+               if i in (0, len(history) - 1) or robot(b) != robot(history[i - 1])]
+    if len(changed) <= count:
+        return changed
+    return [changed[i] for i in np.unique(np.linspace(0, len(changed) - 1, count).round()
                                           .astype(int))]
 
 

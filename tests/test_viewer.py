@@ -159,12 +159,31 @@ def test_bad_input_is_refused(tmp_path):
 def test_pick_generations_spreads_first_to_last():
     from experiments import render
 
-    history = [{"generation": g} for g in range(1, 21)]
+    history = [{"generation": g, "genome": [g]} for g in range(1, 21)]
     picks = [b["generation"] for b in render.pick_generations(history, 6)]
     assert picks[0] == 1 and picks[-1] == 20 and len(picks) == 6 == len(set(picks))
     assert render.pick_generations(history[:3], 6) == history[:3]
+    # A best carried over unchanged (same genome, any fitness) is shown once.
+    same = [{"generation": g, "genome": [g // 5], "fitness": g} for g in range(1, 21)]
+    picks = [b["generation"] for b in render.pick_generations(same, 6)]
+    assert picks == [1, 5, 10, 15, 20]
     with pytest.raises(ValueError, match="count must be an int >= 2, got 1"):
         render.pick_generations(history, 1)
+
+
+def test_best_log_drops_generations_after_the_checkpoint(tmp_path):
+    from experiments import outputs
+
+    log = outputs.BestLog(tmp_path)
+    for g in range(1, 6):
+        log.append({"generation": g, "genome": [g]})
+    resumed = outputs.BestLog(tmp_path, start_generation=3)  # checkpoint after generation 3
+    resumed.append({"generation": 4, "genome": [40]})
+    rows = outputs.read_rows(tmp_path / "generations.jsonl")
+    assert [(r["generation"], r["genome"]) for r in rows] == [(1, [1]), (2, [2]), (3, [3]),
+                                                             (4, [40])]
+    outputs.BestLog(tmp_path, start_generation=0)  # a fresh run starts an empty file
+    assert outputs.read_rows(tmp_path / "generations.jsonl") == []
 
 
 # -------------------------------------------------------------------- in a real browser
