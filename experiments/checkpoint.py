@@ -31,6 +31,22 @@ class IncompatibleCheckpoint(ValueError):
     """A checkpoint that does not belong to this config; nothing was changed."""
 
 
+class CorruptCheckpoint(ValueError):
+    """A checkpoint whose files cannot be read (a truncated or garbled file).
+
+    Attributes:
+        path: the file or folder that failed.
+        cause: the underlying exception.
+        reason: one line: the exception's type and first line of its message.
+    """
+
+    def __init__(self, path, cause: BaseException, what: str = "unreadable checkpoint"):
+        self.path, self.cause = Path(path), cause
+        first = (str(cause).strip().splitlines() or [""])[0][:300]
+        self.reason = f"{type(cause).__name__}: {first}"
+        super().__init__(f"{what}: {self.path} ({self.reason})")
+
+
 class Checkpointer:
     """Save and restore a run's state and fingerprint under `directory`.
 
@@ -60,10 +76,40 @@ class Checkpointer:
             return None
         return self.manager.latest_step()
 
+    def all_steps(self) -> list[int]:
+        """The generations of every complete checkpoint, newest first."""
+        if not self.directory.is_dir():
+            return []
+        return sorted(self.manager.all_steps(), reverse=True)
+
     def fingerprint(self, step: int) -> dict:
-        restored = self.manager.restore(
-            step, args=ocp.args.Composite(fingerprint=ocp.args.JsonRestore()))
-        return dict(restored["fingerprint"])
+        """The fingerprint saved with `step`.
+
+        Raises:
+            CorruptCheckpoint: it cannot be read (the message names the folder).
+        """
+        try:
+            restored = self.manager.restore(
+                step, args=ocp.args.Composite(fingerprint=ocp.args.JsonRestore()))
+            return dict(restored["fingerprint"])
+        except Exception as error:  # noqa: BLE001 -- orbax/JSON/tensorstore: all unreadable
+            raise CorruptCheckpoint(self.step_dir(step) / "fingerprint", error) from error
+
+    def step_dir(self, step: int) -> Path:
+        return self.directory / str(step)
+
+    def set_aside(self, step: int) -> Path:
+        """Move an unreadable step folder out of the way (`<run>/checkpoints_corrupt/`),
+        never deleting it, so that the next save of that generation can be written."""
+        target = self.directory.parent / "checkpoints_corrupt" / str(step)
+        n = 1
+        while target.exists():
+            target = target.with_name(f"{step}.{n}")
+            n += 1
+        target.parent.mkdir(parents=True, exist_ok=True)
+        self.close()  # the manager caches its step list
+        os.replace(self.step_dir(step), target)
+        return target
 
     def check_compatible(self, step: int, current: dict) -> None:
         """Raise `IncompatibleCheckpoint` naming every difference from `current`."""
@@ -77,10 +123,40 @@ class Checkpointer:
                 f"own config (its config.yaml), or start a new run (resume=false).")
 
     def restore(self, step: int, abstract_state):
-        """The state saved at `step`, restored into `abstract_state`'s structure."""
-        restored = self.manager.restore(
-            step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state)))
+        """The state saved at `step`, restored into `abstract_state`'s structure.
+
+        Raises:
+            CorruptCheckpoint: its files cannot be read.
+        """
+        try:
+            restored = self.manager.restore(
+                step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state)))
+        except Exception as error:  # noqa: BLE001 -- orbax/tensorstore: all unreadable
+            raise CorruptCheckpoint(self.step_dir(step) / "state", error) from error
         return restored["state"]
+
+    def restore_latest(self, abstract_state, fingerprint: dict):
+        """`(step, state)` of the newest checkpoint that reads, or `(None, None)` if there
+        is none; unreadable newer ones are set aside (`set_aside`) with a warning.
+
+        Raises:
+            IncompatibleCheckpoint: the newest readable checkpoint has another config.
+            CorruptCheckpoint: there are checkpoints and none of them reads.
+        """
+        last_error = None
+        for step in self.all_steps():
+            try:
+                self.check_compatible(step, fingerprint)
+                return step, self.restore(step, abstract_state)
+            except CorruptCheckpoint as error:
+                last_error = error
+                moved = self.set_aside(step)
+                log.warning("the checkpoint at generation %d is unreadable (%s); moved it to "
+                            "%s and trying the previous one", step, error.reason, moved)
+        if last_error is not None:
+            raise CorruptCheckpoint(self.directory, last_error.cause,
+                                    "no checkpoint of this run could be read")
+        return None, None
 
     def save(self, step: int, state, fingerprint: dict) -> None:
         """Save synchronously (the state is small); an existing step is left as it is."""
@@ -156,16 +232,20 @@ class GracefulStop:
         return False
 
 
-def holds_checkpoint(folder) -> bool:
-    """Whether `folder` holds a complete run checkpoint: its own, or a reproduction's
-    sub-run's (`runs/*/checkpoints`)."""
+def holds_checkpoint(folder, experiment: str = "none") -> bool:
+    """Whether `folder` holds a complete checkpoint of a run of this kind: an ordinary run's
+    own `checkpoints/`; a reproduction's own or one of its sub-runs' (`runs/*/checkpoints`).
+    """
     folder = Path(folder)
-    candidates = [folder / "checkpoints", *sorted(folder.glob("runs/*/checkpoints"))]
+    candidates = [folder / "checkpoints"]
+    if experiment != "none":
+        candidates += sorted(folder.glob("runs/*/checkpoints"))
     return any(c.is_dir() and Checkpointer(c).latest_step() is not None for c in candidates)
 
 
-def find_resumable(root, group: str, exclude=None) -> Path | None:
-    """The most recently started run folder under `root/group/` that holds a checkpoint.
+def find_resumable(root, group: str, experiment: str = "none", exclude=None) -> Path | None:
+    """The most recently started run folder under `root/group/` that holds a checkpoint of
+    a run of kind `experiment` (its `config.yaml` says so, where it has one).
 
     Run folders are named by their start time (`%Y-%m-%d_%H-%M-%S`), so the largest name is
     the latest start; `exclude` (this invocation's own fresh folder) is skipped.
@@ -175,5 +255,16 @@ def find_resumable(root, group: str, exclude=None) -> Path | None:
         return None
     exclude = None if exclude is None else os.path.realpath(exclude)
     candidates = [p for p in base.iterdir() if p.is_dir() and os.path.realpath(p) != exclude
-                  and holds_checkpoint(p)]
+                  and _kind(p) in (None, experiment) and holds_checkpoint(p, experiment)]
     return max(candidates, key=lambda p: p.name) if candidates else None
+
+
+def _kind(folder: Path) -> str | None:
+    """The experiment name in `folder/config.yaml` (None: no readable config)."""
+    import yaml
+
+    try:
+        saved = yaml.safe_load((folder / "config.yaml").read_text())
+        return str(saved["experiment"]["name"])
+    except Exception:  # noqa: BLE001 -- an unreadable or older config: kind unknown
+        return None

@@ -28,6 +28,7 @@ import enum
 import functools
 import hashlib
 import json
+import re
 import typing
 from typing import Any
 
@@ -276,9 +277,17 @@ class AppConfig:
     devices: DevicesConf = dataclasses.field(default_factory=DevicesConf)
 
 
+def run_group(experiment: str, scheme: str) -> str:
+    """The folder under `outputs_root` holding runs of this kind: the experiment's name for
+    a reproduction, else the scheme's (so a resume of one never finds the other)."""
+    return scheme if experiment == "none" else experiment
+
+
 @functools.cache
 def register() -> ConfigStore:
-    """Register the schema and the scheme options in Hydra's ConfigStore (once)."""
+    """Register the schema and the scheme options in Hydra's ConfigStore (once), and the
+    `softjax_group` resolver that `hydra.run.dir` uses (`run_group`)."""
+    OmegaConf.register_new_resolver("softjax_group", run_group, replace=True)
     store = ConfigStore.instance()
     store.store(name="app_schema", node=AppConfig)
     for name, conf in SCHEME_CONFS.items():
@@ -299,12 +308,13 @@ def mesh_values(name: str, mesh) -> dict:
         value = mesh[key] if isinstance(mesh, dict | DictConfig) else getattr(mesh, key)
         if value is None:
             continue
+        value = value.name if isinstance(value, enum.Enum) else value
         if key not in fields:
             what = "grown bodies have no mesh resolution" if name == "developmental" else \
                 "its resolution does not change during a run"
             raise ValueError(f"mesh.{key}={value!r} does not apply to scheme={name} ({what}); "
                              f"remove it")
-        out[fields[key]] = value.name if isinstance(value, enum.Enum) else value
+        out[fields[key]] = value
     return out
 
 
@@ -323,7 +333,15 @@ def library_config(cfg: DictConfig):
     values.update(mesh_values(name, cfg.mesh))
     values["sim"] = scheme_sim(name, cfg.sim)
     entry = SCHEMES[name]
-    config = entry.Config(**values)
+    try:
+        config = entry.Config(**values)
+    except ValueError as error:  # name the app's keys, not the library's fields
+        message = str(error)
+        for app, lib in MESH_FIELDS[name].items():
+            message = re.sub(rf"\b{lib}\b", f"mesh.{app}", message)
+        if "resolution" in MESH_FIELDS[name]:
+            message = message.replace("end resolution", "end resolution (mesh.resolution)")
+        raise ValueError(message) from error
     _check_schedule_fits(name, config)
     return entry, config
 

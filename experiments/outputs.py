@@ -72,6 +72,9 @@ def metrics_row(name: str, metrics: dict, config, elapsed: float) -> dict:
         array = np.asarray(value)
         if array.ndim == 0:
             row[key] = _scalar(array)
+    # The library's metrics index generations from 0; the app's records count them from 1:
+    # row g is the g-th generation, and checkpoint g/ holds the state after it.
+    row["generation"] = int(row["generation"]) + 1
     if name == "gait_muscle":
         row["resolution"] = config.resolution
     elif name == "gait_material":
@@ -96,21 +99,22 @@ def metrics_row(name: str, metrics: dict, config, elapsed: float) -> dict:
 class MetricsLog:
     """`metrics.jsonl` and `metrics.csv`, one row per generation, appended as the run goes.
 
-    On resume, rows of generations at or after the restored one (written after the last
-    checkpoint, before the process died) are dropped, so the files never hold a generation
-    twice and end with exactly the rows of an unbroken run.
+    Rows count generations from 1. On resume from the checkpoint after generation
+    `start_generation`, rows of later generations (written after that checkpoint, before the
+    process died) are dropped, so the files never hold a generation twice and end with
+    exactly the rows of an unbroken run.
     """
 
     def __init__(self, run_dir, start_generation: int = 0, write: bool = True):
         self.jsonl = Path(run_dir) / "metrics.jsonl"
         self.csv = Path(run_dir) / "metrics.csv"
         self.write = write  # False: keep the rows in memory only (a secondary host)
-        self.rows = [r for r in read_rows(self.jsonl) if r["generation"] < start_generation]
+        self.rows = [r for r in read_rows(self.jsonl) if r["generation"] <= start_generation]
         got = [r["generation"] for r in self.rows]
-        if got != list(range(start_generation)):
-            raise ValueError(f"{self.jsonl} holds generations {got[:3]}...{got[-3:]} before "
-                             f"generation {start_generation}, expected 0..{start_generation - 1}"
-                             f" (was it edited or removed?)")
+        if got != list(range(1, start_generation + 1)):
+            raise ValueError(f"{self.jsonl} holds generations {got[:3]}...{got[-3:]} up to "
+                             f"the checkpoint after generation {start_generation}, expected "
+                             f"1..{start_generation} (was it edited or removed?)")
         self._rewrite()
 
     def _rewrite(self):
@@ -223,8 +227,11 @@ def _jsonable(x):
 
 # -------------------------------------------------------------------- genome listings
 def genome_text(best: dict) -> str:
-    """The best individual as text: Table 2 notation for a grammar, tables for gaits."""
-    head = (f"{best['scheme']}: best of generation {best['generation'] - 1}, fitness "
+    """The best individual as text: Table 2 notation for a grammar, tables for gaits.
+
+    The header lines start with `#`, so `lsystem.parse` reads a grammar's file as it is.
+    `best["generation"]` counts from 1 (the generation that produced it)."""
+    head = (f"# {best['scheme']}: best of generation {best['generation']}, fitness "
             f"{_fmt(best['fitness'])} m")
     if best["scheme"] == "developmental":
         return f"{head}, {best['iterations']} growth iterations\n\n{best['rules']}\n"

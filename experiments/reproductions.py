@@ -53,7 +53,7 @@ def _require_scheme(cfg: DictConfig, scheme: str):
 
 def _sub_jobs(cfg: DictConfig, run_dir: Path, variants: dict):
     """A `Job` per labelled variant (a dict merged into the config)."""
-    from experiments.main import Job
+    from experiments.runner import Job
 
     jobs = []
     for label, change in variants.items():
@@ -71,10 +71,10 @@ def _run_all(cfg: DictConfig, run_dir: Path, jobs) -> dict:
     Every sub-run is prepared first (its checkpoint, if any, checked against the config), so
     an incompatible one stops the reproduction before anything is written.
     """
-    from experiments.main import evolve, prepare, write_run_config
+    from experiments.runner import evolve, prepare, write_run_config
 
     prepared = {job.label: prepare(job, cfg.resume) for job in jobs}
-    write_run_config(cfg, run_dir)
+    write_run_config(cfg, run_dir, log_here=True)
     summaries = {}
     for job in jobs:
         done = _finished(job)
@@ -94,7 +94,10 @@ def _finished(job) -> dict | None:
     path = job.run_dir / "summary.json"
     if not path.exists():
         return None
-    summary = json.loads(path.read_text())
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None  # written by a killed process: the sub-run is redone from its checkpoint
     total = job.entry.num_generations(job.config)
     if summary.get("status") == "complete" and summary.get("generations_done") == total:
         return summary
@@ -159,18 +162,19 @@ def resolution_scaling(cfg: DictConfig, run_dir: Path):
         f"gait_material, preset {cfg.preset.name}: population {jobs[0].config.population}, "
         f"{jobs[0].config.generations} generations, {jobs[0].config.steps} steps, switches "
         f"every {jobs[0].config.resolution_every} generations, seed {cfg.seed}. Fitness: best "
-        f"of the last generation (m). Wall time: seconds in generations, compilation excluded.",
+        f"over the run, and of the last generation (m; they differ when a switch lowers it). Wall "
+        f"time: seconds in generations, compilation excluded.",
         "",
-        "| Fitness | Wall time (s) | End Mesh | Mesh Switches |",
-        "|---:|---:|---|---:|",
+        "| Best of run | Best of last generation | Wall time (s) | End Mesh | Mesh Switches |",
+        "|---:|---:|---:|---|---:|",
     ]
     for job, (end, k) in zip(jobs, cells, strict=True):
         s = summaries.get(job.label)
         if s is None:
             continue
         rows = outputs.read_rows(job.run_dir / "metrics.jsonl")
-        lines.append(f"| {_fmt(s['final_best_fitness'])} | {_compute_seconds(rows, 'stage'):.1f}"
-                     f" | {end} | {k} |")
+        lines.append(f"| {_fmt(s['best_fitness'])} | {_fmt(s['best_fitness_last_generation'])}"
+                     f" | {_compute_seconds(rows, 'stage'):.1f} | {end} | {k} |")
     if _interrupted(summaries, len(jobs)):
         lines += ["", "(interrupted: rows missing; resume=true completes it)"]
     (run_dir / "resolution_scaling.md").write_text("\n".join(lines) + "\n")
@@ -197,7 +201,8 @@ def dev_iterations(cfg: DictConfig, run_dir: Path):
         f"{c.generations} generations, {c.steps} steps, max_tets {c.max_tets}, seed "
         f"{cfg.seed}. Fitness in m; tets and overflow of the last generation's population.",
         "",
-        "| Iterations | Final best | Max best | Mean tets | Overflowed | Wall time (s) |",
+        "| Iterations | Best of last generation | Best of run | Mean tets | Overflowed | "
+        "Wall time (s) |",
         "|---:|---:|---:|---:|---:|---:|",
     ]
     for job, n in zip(jobs, counts, strict=True):
@@ -206,7 +211,8 @@ def dev_iterations(cfg: DictConfig, run_dir: Path):
             continue
         rows = outputs.read_rows(job.run_dir / "metrics.jsonl")
         last = rows[-1] if rows else {}
-        lines.append(f"| {n} | {_fmt(s['final_best_fitness'])} | {_fmt(s['max_best_fitness'])}"
+        lines.append(f"| {n} | {_fmt(s['best_fitness_last_generation'])} | "
+                     f"{_fmt(s['best_fitness'])}"
                      f" | {last.get('num_tets_mean', float('nan')):.0f} | "
                      f"{last.get('overflowed', 0)}/{c.population} | "
                      f"{_compute_seconds(rows, None):.1f} |")
@@ -248,7 +254,7 @@ def stage_fitness(genome, config, last: int):
 
 def dev_trajectory(cfg: DictConfig, run_dir: Path):
     _require_scheme(cfg, "developmental")
-    from experiments.main import Job, evolve, prepare, write_run_config
+    from experiments.runner import Job, evolve, prepare, write_run_config
 
     entry, config = app_config.library_config(cfg)
     if cfg.experiment.source_run:
@@ -256,7 +262,16 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path):
         if not source.exists():
             raise ValueError(f"experiment.source_run={cfg.experiment.source_run!r} has no "
                              f"summary.json")
-        summary = json.loads(source.read_text())
+        try:
+            summary = json.loads(source.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"experiment.source_run: {source} is not valid JSON ({error}); "
+                             f"was the run interrupted while writing it? Rerun its export "
+                             f"with resume=true run_dir={cfg.experiment.source_run}") from error
+        if summary.get("status") != "complete" or "best" not in summary:
+            raise ValueError(f"experiment.source_run: {source} is a run with status "
+                             f"{summary.get('status')!r}; its best grammar is taken only from "
+                             f"a complete run")
         if summary.get("scheme") != "developmental":
             raise ValueError(f"{source} is a {summary.get('scheme')} run, not developmental")
         current = app_config.fingerprint("developmental", config, cfg.seed, {})
@@ -268,11 +283,11 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path):
                              f"with another config; evaluate its stages with the same one:\n  "
                              + "\n  ".join(diffs))
         best = summary["best"]
-        write_run_config(cfg, run_dir)
+        write_run_config(cfg, run_dir, log_here=True)
     else:
         job = Job("developmental", entry, config, int(cfg.seed), run_dir, cfg)
         prepared = prepare(job, cfg.resume)
-        write_run_config(cfg, run_dir)
+        write_run_config(cfg, run_dir, log_here=True)
         summary = evolve(job, cfg.resume, prepared)
         if summary["status"] != "complete":
             return None

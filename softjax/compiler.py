@@ -23,6 +23,8 @@ import threading
 
 import jax
 
+__all__ = ["CPU_OPTIONS", "options", "jit"]
+
 CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 """XLA debug options for the CPU backend: no YNN fusions (module docstring)."""
 

@@ -31,6 +31,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from softjax.physics.layout import pad_with_first, padded_size
 
+__all__ = ["AXIS", "use_devices", "population_devices", "population_mesh", "map_population",
+           "shard_population", "initialize_distributed"]
+
 AXIS = "population"
 
 log = logging.getLogger(__name__)

@@ -116,7 +116,7 @@ def test_smoke_run_writes_every_output(smoke_run, name):
 
     # Metrics: one row per generation, in both files, with the promised columns.
     rows = outputs.read_rows(folder / "metrics.jsonl")
-    assert [r["generation"] for r in rows] == list(range(total))
+    assert [r["generation"] for r in rows] == list(range(1, total + 1))  # counted from 1
     with open(folder / "metrics.csv") as f:
         csv_rows = list(__import__("csv").DictReader(f))
     assert len(csv_rows) == total
@@ -133,7 +133,13 @@ def test_smoke_run_writes_every_output(smoke_run, name):
 
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["status"] == "complete" and summary["generations_done"] == total
-    assert summary["final_best_fitness"] == rows[-1]["best"]
+    assert summary["best_fitness_last_generation"] == rows[-1]["best"]
+    assert summary["best_fitness"] == max(r["best"] for r in rows)
+    found = summary["best_found_in_generation"]
+    assert rows[found - 1]["best"] == summary["best_fitness"]
+    assert all(r["best"] < summary["best_fitness"] for r in rows[:found - 1])
+    # One count of generations: metrics rows, best.json, genome.txt and checkpoints.
+    assert sorted(int(p.name) for p in (folder / "checkpoints").iterdir())[-1] == total
     # The exported rollout is the best individual's: replaying it scores what evolution saw.
     # Not for random grown bodies: alone and in a batch their float rounding differs (1e-7 m
     # after a step), and their small tets amplify it about tenfold every 15 steps at 16
@@ -142,7 +148,7 @@ def test_smoke_run_writes_every_output(smoke_run, name):
     if name == "developmental":
         assert np.isfinite(summary["replayed_fitness"]) and summary["replayed_fitness"] > 0
     else:
-        assert summary["replayed_fitness"] == pytest.approx(summary["final_best_fitness"],
+        assert summary["replayed_fitness"] == pytest.approx(summary["best_fitness_last_generation"],
                                                             rel=1e-3, abs=1e-5)
 
     # Plots: valid PNGs.
@@ -157,8 +163,8 @@ def test_smoke_run_writes_every_output(smoke_run, name):
     best = json.loads((folder / "best" / "best.json").read_text())
     text = (folder / "best" / "genome.txt").read_text()
     if name == "developmental":
-        rules = text.split("\n\n", 1)[1]
-        np.testing.assert_array_equal(lsystem.parse(rules), np.asarray(best["genome"]))
+        # The whole file parses: its header is a comment.
+        np.testing.assert_array_equal(lsystem.parse(text), np.asarray(best["genome"]))
     else:
         muscles = 10 if name == "gait_muscle" else 8
         assert len([ln for ln in text.splitlines() if ln.strip()[:1].isdigit()]) == muscles
@@ -246,10 +252,14 @@ def test_killed_run_resumes_to_the_unbroken_result(smoke_run, tmp_path, compile_
     assert len(outputs.read_rows(killed / "metrics.jsonl")) < total  # killed midway
     assert not (killed / "summary.json").exists()
 
-    proc = run_app("scheme=gait_material", "preset=smoke", "render.enabled=false",
-                   "resume=true", f"run_dir={killed}",
+    # The command the app prints on a stop: the run's own config.yaml supplies the rest.
+    proc = run_app("resume=true", f"run_dir={killed}",
                    f"hydra.run.dir={tmp_path / 'resume_invocation'}", cache=compile_cache)
     assert "resumed from the checkpoint at generation" in proc.stdout + proc.stderr
+    assert "resumed from the checkpoint" in (killed / "main.log").read_text()
+    assert not (tmp_path / "resume_invocation").exists()  # nothing of the run's there
+    invocations = yaml.safe_load((killed / "invocations.yaml").read_text())
+    assert [i["resume"] for i in invocations] == [False, True]
     want = _strip_wall_clock(outputs.read_rows(unbroken / "metrics.jsonl"))
     got = _strip_wall_clock(outputs.read_rows(killed / "metrics.jsonl"))
     assert got == want
@@ -291,6 +301,15 @@ def test_joblib_multirun_sweep(tmp_path, compile_cache):
     first = outputs.read_rows(sweep / "0" / "metrics.jsonl")
     second = outputs.read_rows(sweep / "1" / "metrics.jsonl")
     assert len(first) == len(second) and first != second
+    # One table across the jobs at the sweep's root.
+    with open(sweep / "multirun.csv") as f:
+        table = list(__import__("csv").DictReader(f))
+    assert [int(r["seed"]) for r in table] == [0, 1]
+    assert [float(r["best_fitness"]) for r in table] == \
+        pytest.approx([s["best_fitness"] for s in summaries])
+    assert all("seed=" in r["overrides"] for r in table)
+    with Image.open(sweep / "multirun.png") as img:
+        assert img.format == "PNG"
 
 
 @pytest.mark.slow
@@ -305,7 +324,7 @@ def test_reproduction_at_smoke_scale(tmp_path, compile_cache, experiment):
         grid = resolved["experiment"]["grid"]
         table = (folder / "resolution_scaling.md").read_text().splitlines()
         rows = [ln for ln in table if ln.startswith("| ") and ln[2:3].isdigit()]
-        assert [tuple(c.strip() for c in r.strip("|").split("|")[2:]) for r in rows] == \
+        assert [tuple(c.strip() for c in r.strip("|").split("|")[3:]) for r in rows] == \
             [tuple(cell.split(":")) for cell in grid]
         every = resolved["mesh"]["switch_every"]
         switched = outputs.read_rows(folder / "runs" / "medlow_1" / "metrics.jsonl")
@@ -327,7 +346,7 @@ def test_reproduction_at_smoke_scale(tmp_path, compile_cache, experiment):
         assert data["iterations"] == list(range(1, int(np.ceil(1.75 * limit)) + 1))
         assert data["normalised"][limit - 1] == pytest.approx(1.0)
         # The stage at the limit is the evolved body: it scores what evolution measured.
-        assert data["fitness_at_limit"] == pytest.approx(summary["final_best_fitness"],
+        assert data["fitness_at_limit"] == pytest.approx(summary["best_fitness_last_generation"],
                                                          rel=1e-3, abs=1e-5)
         assert (folder / "trajectory.png").exists()
 
@@ -397,8 +416,8 @@ def test_each_scheme_keeps_its_own_sim_unless_sim_is_set():
 
 def test_cpu_devices_split_the_host_before_jax_starts():
     # A fresh process: the split must come before JAX starts its backend.
-    script = ("from experiments import config, main\n"
-              "main.setup_devices(config.DevicesConf(cpu_devices=2))\n"
+    script = ("from experiments import config, runner\n"
+              "runner.setup_devices(config.DevicesConf(cpu_devices=2))\n"
               "import jax\n"
               "from softjax import sharding\n"
               "print(len(jax.devices('cpu')), len(sharding.use_devices(None)))\n")
@@ -417,11 +436,11 @@ def test_cpu_devices_split_the_host_before_jax_starts():
 def test_cpu_devices_bad_value_or_too_late_is_refused(count, message):
     import jax
 
-    from experiments import main
+    from experiments import runner
 
     have = len(jax.devices("cpu"))  # this test process's backend exists now
     with pytest.raises(ValueError, match=message):
-        main.split_cpu(have + 1 if count == "more" else count)
+        runner.split_cpu(have + 1 if count == "more" else count)
 
 
 def test_overrides_reach_the_library_config():
@@ -441,15 +460,15 @@ def test_overrides_reach_the_library_config():
 
 def test_metrics_log_drops_rows_after_the_checkpoint(tmp_path):
     log = outputs.MetricsLog(tmp_path)
-    for g in range(5):
+    for g in range(1, 6):  # generations count from 1
         log.append({"generation": g, "best": 0.1 * g, "wall_seconds": 1.0})
     with open(tmp_path / "metrics.jsonl", "a") as f:
-        f.write('{"generation": 5, "be')  # a writer killed mid-line
+        f.write('{"generation": 6, "be')  # a writer killed mid-line
     resumed = outputs.MetricsLog(tmp_path, start_generation=3)
-    resumed.append({"generation": 3, "best": 0.3, "wall_seconds": 2.0})
-    assert [r["generation"] for r in outputs.read_rows(tmp_path / "metrics.jsonl")] == [0, 1, 2, 3]
+    resumed.append({"generation": 4, "best": 0.3, "wall_seconds": 2.0})
+    assert [r["generation"] for r in outputs.read_rows(tmp_path / "metrics.jsonl")] == [1, 2, 3, 4]
     assert (tmp_path / "metrics.csv").read_text().count("\n") == 5
-    with pytest.raises(ValueError, match="expected 0..6"):
+    with pytest.raises(ValueError, match="expected 1..7"):
         outputs.MetricsLog(tmp_path, start_generation=7)  # rows missing: refuse
 
 

@@ -14,10 +14,12 @@ import pytest
 from experiments import config as app_config
 from experiments.checkpoint import (
     Checkpointer,
+    CorruptCheckpoint,
     GracefulStop,
     IncompatibleCheckpoint,
     abstract_state,
     find_resumable,
+    holds_checkpoint,
 )
 from softjax.coevo import developmental
 
@@ -124,6 +126,63 @@ def test_find_resumable_picks_the_latest_started_run_with_a_checkpoint(tmp_path)
     assert find_resumable(root, "gait_muscle", exclude=runs["2026-01-02_09-00-00"]) == \
         runs["2026-01-01_10-00-00"]
     assert find_resumable(root, "developmental") is None
+
+
+def test_resume_lookup_tells_a_reproduction_from_an_ordinary_run(tmp_path):
+    root = tmp_path / "outputs"
+    repro = root / "gait_material" / "2026-01-01_10-00-00"  # where older versions put them
+    s = _state()
+    Checkpointer(repro / "runs" / "low_0" / "checkpoints").save(1, s, _fingerprint(s))
+    (repro / "config.yaml").write_text("experiment:\n  name: resolution_scaling\n")
+    # Its checkpoints are its sub-runs': not an ordinary run's to resume.
+    assert not holds_checkpoint(repro)
+    assert holds_checkpoint(repro, experiment="resolution_scaling")
+    assert find_resumable(root, "gait_material") is None
+    assert find_resumable(root, "gait_material", "resolution_scaling") == repro
+    assert find_resumable(root, "gait_material", "dev_iterations") is None
+
+
+def _truncate_a_state_file(step_dir):
+    files = sorted(p for p in (step_dir / "state").rglob("*") if p.is_file()
+                   and p.stat().st_size > 0 and "metadata" not in p.name)
+    assert files, f"no data file under {step_dir / 'state'}"
+    files[0].write_bytes(b"")
+
+
+@pytest.mark.parametrize("damage", ["state", "fingerprint"])
+def test_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path, damage):
+    folder = tmp_path / "checkpoints"
+    ckpt = Checkpointer(folder, keep=3)
+    states = {g: _state(g) for g in (2, 4)}
+    for g, s in states.items():
+        ckpt.save(g, s, _fingerprint(s))
+    if damage == "state":
+        _truncate_a_state_file(folder / "4")
+    else:
+        (folder / "4" / "fingerprint" / "metadata").write_text('{"scheme": "devel')
+    fresh = Checkpointer(folder, keep=3)
+    abstract = jax.eval_shape(lambda: states[4])
+    with pytest.raises(CorruptCheckpoint, match=str(folder / "4")):
+        if damage == "state":
+            fresh.restore(4, abstract)
+        else:
+            fresh.fingerprint(4)
+    step, restored = fresh.restore_latest(abstract, _fingerprint(states[2]))
+    assert step == 2 and int(restored.generation) == 2
+    # The unreadable one is kept, out of the way, and generation 4 can be saved again.
+    assert (tmp_path / "checkpoints_corrupt" / "4").is_dir()
+    assert fresh.all_steps() == [2]
+    fresh.save(4, states[4], _fingerprint(states[4]))
+    assert int(fresh.restore(4, abstract).generation) == 4
+
+
+def test_no_readable_checkpoint_is_an_error_naming_the_folder(tmp_path):
+    folder = tmp_path / "checkpoints"
+    s = _state(2)
+    Checkpointer(folder).save(2, s, _fingerprint(s))
+    _truncate_a_state_file(folder / "2")
+    with pytest.raises(CorruptCheckpoint, match="no checkpoint of this run could be read"):
+        Checkpointer(folder).restore_latest(jax.eval_shape(lambda: s), _fingerprint(s))
 
 
 def test_graceful_stop_turns_sigterm_into_a_flag():

@@ -28,3 +28,6 @@ SCHEMES = {
     "gait_material": _entry("gait_material", gait_material),
     "developmental": _entry("developmental", developmental),
 }
+
+__all__ = ["SCHEMES", "developmental", "fitness", "gait_material", "gait_muscle", "operators",
+           "schedules", "schemes"]

@@ -42,9 +42,14 @@ def resolution_stages(end: str, num_switches: int, start: str = "low") -> tuple[
         return (end,)
     lo, hi = RESOLUTIONS.index(start), RESOLUTIONS.index(end)
     if hi - lo < num_switches:
+        fixes = [f"at most {hi - lo} switches" if hi > lo else "no switch"]
+        if lo + num_switches < len(RESOLUTIONS):
+            fixes.insert(0, f"an end resolution of {RESOLUTIONS[lo + num_switches]!r} or finer")
         raise ValueError(
             f"num_switches={num_switches} needs {num_switches + 1} distinct resolutions "
-            f"from {start!r} to {end!r}, which offers {max(hi - lo + 1, 0)}"
+            f"from {start!r} to the end resolution {end!r}, which offers "
+            f"{max(hi - lo + 1, 0)}; use {' or '.join(fixes)} (resolutions, coarse to fine: "
+            f"{', '.join(RESOLUTIONS)})"
         )
     picks = np.round(np.linspace(lo, hi, num_switches + 1)).astype(int)
     return tuple(RESOLUTIONS[i] for i in picks)

@@ -21,3 +21,7 @@ from softjax.lsystem.genome import (  # noqa: F401
 )
 from softjax.lsystem.grow import Capacity, Grown, grow, trajectory  # noqa: F401
 from softjax.lsystem.reference import grow_reference  # noqa: F401
+
+__all__ = sorted(n for n, v in dict(globals()).items()
+                 if not n.startswith("_") and getattr(v, "__module__", "").startswith("softjax")
+                 or n.isupper() and not n.startswith("_"))

@@ -38,3 +38,7 @@ from softjax.mesh.tetmesh import (  # noqa: F401
     unique_edges,
 )
 from softjax.mesh.validate import validate  # noqa: F401, E402
+
+__all__ = sorted(n for n, v in dict(globals()).items()
+                 if not n.startswith("_") and getattr(v, "__module__", "").startswith("softjax")
+                 or n.isupper() and not n.startswith("_"))

@@ -4,6 +4,3 @@ defaults:
   - override /scheme: developmental
 experiment:
   name: dev_iterations
-hydra:
-  run:
-    dir: ${outputs_root}/dev_iterations/${now:%Y-%m-%d_%H-%M-%S}

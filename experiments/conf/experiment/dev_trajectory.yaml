@@ -4,6 +4,3 @@ defaults:
   - override /scheme: developmental
 experiment:
   name: dev_trajectory
-hydra:
-  run:
-    dir: ${outputs_root}/dev_trajectory/${now:%Y-%m-%d_%H-%M-%S}

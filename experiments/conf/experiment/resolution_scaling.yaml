@@ -4,6 +4,3 @@ defaults:
   - override /scheme: gait_material
 experiment:
   name: resolution_scaling
-hydra:
-  run:
-    dir: ${outputs_root}/resolution_scaling/${now:%Y-%m-%d_%H-%M-%S}
