@@ -137,6 +137,7 @@ def test_gradients_match_central_finite_differences_for_every_parameter():
         assert g_mat[k] == pytest.approx(fd, rel=0.05), name
 
 
+@pytest.mark.slow  # 115 s: a second x64 value-and-gradient compilation
 def test_checkpointed_rollout_gives_the_plain_value_and_gradient():
     plain = _x64_call(None)
     # 120 = 17 segments of 7 and a remainder of 1: both code paths of the segmentation

@@ -57,6 +57,7 @@ def _rest_sag_and_volume(mesh, config, steps=180):
             float(physics.volume(mesh, r.positions) / physics.volume(mesh)))
 
 
+@pytest.mark.slow  # 30 s of compilation; the hybrid's own rows are tested by the overflow test
 def test_hybrid_equals_gauss_seidel_when_the_colouring_is_complete():
     mesh = block(3, 3, 3, lift=0.05)  # host colouring: every row is in a table
     a = sim(mesh, physics.Material(), 60, config=physics.SimConfig(solver="gauss_seidel"))
@@ -413,6 +414,7 @@ def test_a_failing_body_of_a_disjoint_mesh_fails_alone():
                                   np.asarray(good.centroid)[keep])
 
 
+@pytest.mark.slow  # 70 s; test_gradient checks every parameter's gradient against FD
 def test_gradient_wrt_smooth_phase_matches_finite_differences():
     with jax.enable_x64(True):
         _check_phase_gradient()

@@ -354,6 +354,7 @@ def test_gait_material_refine_options_are_checked():
         gait_material.Config(steps=100, refine_window=101)
 
 
+@pytest.mark.slow  # 135 s on 2 cores; test_gradient tests refine_elites itself by default
 def test_gait_material_gradient_refinement_joins_the_population(gait_material_smoke):
     plain, refined = gait_material_smoke("none"), gait_material_smoke("gradient")
     k, p, r = REFINE_AT, GAIT_MATERIAL_SMOKE.population, GAIT_MATERIAL_SMOKE.refine_elites
