@@ -19,6 +19,12 @@ the package itself is cheap. The app is `python -m experiments.main` (README.md)
 import importlib
 from importlib import metadata
 
+from softjax import compiler as _compiler
+
+# The solver's fast XLA CPU option for every jit of the process, a plain `jax.jit` included,
+# when no backend has started yet (`softjax.compiler`; SOFTJAX_XLA_FLAGS=0 turns it off).
+_compiler.set_xla_flags()
+
 try:
     __version__ = metadata.version("softjax")
 except metadata.PackageNotFoundError:  # a source tree that was not pip-installed

@@ -11,9 +11,15 @@ emitter: so the option it is.
 
 `jit` passes `CPU_OPTIONS` as `compiler_options` when the default backend is the CPU, and
 nothing elsewhere. It decides at the first call, not at import, so importing softjax never
-starts a backend (`jax.distributed.initialize` must come first on a cluster). Every jitted
-entry point of softjax and the app uses it; to get the same speed in your own `jax.jit`,
-pass `compiler_options=softjax.compiler.options()`.
+starts a backend (`jax.distributed.initialize` must come first on a cluster).
+
+So that a plain `jax.jit` of user code gets the same speed (4x on the standard scene after
+the physics rewrite, BENCHMARKS.md "The path a user writes"), `import softjax` also adds
+the option to `XLA_FLAGS` (`set_xla_flags`) when no JAX backend has started yet, which XLA
+reads when it starts one: for the whole process, so other CPU code in it runs without YNN
+fusions too. `SOFTJAX_XLA_FLAGS=0` leaves `XLA_FLAGS` alone; a backend started before
+`import softjax` keeps its flags, and then only `softjax.compiler.jit` (or
+`compiler_options=softjax.compiler.options()`) applies the option.
 """
 
 from __future__ import annotations
@@ -23,10 +29,31 @@ import threading
 
 import jax
 
-__all__ = ["CPU_OPTIONS", "options", "jit"]
+__all__ = ["CPU_OPTIONS", "options", "jit", "set_xla_flags"]
 
 CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 """XLA debug options for the CPU backend: no YNN fusions (module docstring)."""
+
+
+def set_xla_flags() -> bool:
+    """Add `CPU_OPTIONS` to the `XLA_FLAGS` environment variable if no JAX backend has started
+    and neither the user (by naming the flag) nor `SOFTJAX_XLA_FLAGS=0` decided otherwise.
+
+    Returns:
+        Whether the flags were added by this call.
+    """
+    import os
+
+    from jax._src import xla_bridge
+
+    if os.environ.get("SOFTJAX_XLA_FLAGS", "1") == "0" or xla_bridge.backends_are_initialized():
+        return False
+    flags = os.environ.get("XLA_FLAGS", "")
+    added = [f"--{k}={v}" for k, v in CPU_OPTIONS.items() if f"--{k}" not in flags]
+    if not added:
+        return False
+    os.environ["XLA_FLAGS"] = " ".join([flags, *added]).strip()
+    return True
 
 
 def options() -> dict:

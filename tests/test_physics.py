@@ -258,6 +258,77 @@ def test_vmap_equals_separate_calls_and_population_path():
     assert float(jnp.abs(population.positions[0] - population.positions[3]).max()) > 1e-3
 
 
+def _shapes_in(jaxpr) -> set:
+    """The shapes of every value a jaxpr computes, its sub-jaxprs included."""
+    shapes = set()
+    for eqn in jaxpr.eqns:
+        shapes |= {tuple(v.aval.shape) for v in eqn.outvars}
+        for param in eqn.params.values():
+            for sub in param if isinstance(param, tuple | list) else (param,):
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    shapes |= _shapes_in(inner)
+    return shapes
+
+
+def test_vmapped_simulate_takes_the_population_layout_and_keeps_its_gradient():
+    """`jax.vmap(physics.simulate)` is the population-innermost path (its batching rule), with
+    the numbers of separate calls; shared and per-body leaves mix freely, and different
+    meshes fall back to JAX's own batching. (Its gradient: the slow test below.)"""
+    mesh = block(2, 2, 2, lift=0.05)
+    mats = _materials()
+    top = int(np.argmax(np.asarray(mesh.vertices)[:, 2]))
+    muscles = physics.Muscles.create([[0, top]], period=24, phase=0, duty=0.5)
+    periods = jnp.array([[16.0], [20.0], [28.0], [36.0]])  # per body; pairs shared
+    v0 = jnp.zeros((4, 3)).at[:, 0].set(jnp.array([0.0, 0.1, 0.2, 0.3]))
+
+    def run(m, period, v):
+        mus = dataclasses.replace(muscles, period=period)
+        return physics.simulate(mesh, m, 30, muscles=mus, initial_velocity=v)
+
+    batched = jax.jit(jax.vmap(run))(mats, periods, v0)
+    # the layout: positions of all bodies innermost, [V, 3, P], appear in the computation
+    shapes = _shapes_in(jax.make_jaxpr(jax.vmap(run))(mats, periods, v0).jaxpr)
+    assert (mesh.vertices.shape[0], 3, 4) in shapes
+    # Float rounding differs between a batch and one body, and the sliding contact of a
+    # firing muscle amplifies it to 1.4e-5 m in 30 frames (JAX's own batching of the plain
+    # code differs from one body by as much, and from the rule's batch by 3e-7 m).
+    single = jax.jit(run)
+    for i in range(4):
+        one = single(jax.tree.map(lambda a, i=i: a[i], mats), periods[i], v0[i])
+        np.testing.assert_allclose(batched.positions[i], one.positions, atol=5e-5)
+    assert float(jnp.abs(batched.positions[0] - batched.positions[3]).max()) > 1e-3
+
+    # different meshes: JAX's batching of the plain code, the same numbers as one by one
+    other = translate(mesh, [0.3, 0.0, 0.0])
+    meshes = jax.tree.map(lambda a, b: jnp.stack([a, b]), mesh, other)
+    two = jax.jit(jax.vmap(lambda m, mat: physics.simulate(m, mat, 20)))(
+        meshes, jax.tree.map(lambda a: a[:2], mats))
+    for i, m in enumerate((mesh, other)):
+        one = sim(m, jax.tree.map(lambda a, i=i: a[i], mats), 20)
+        np.testing.assert_allclose(two.centroid[i], one.centroid, atol=1e-5)
+
+
+@pytest.mark.slow  # 130 s of compiling gradients; the unbatched gradient through the same
+# derivative is checked against finite differences by default (smooth phase, below)
+def test_gradient_of_a_vmapped_simulate_is_that_of_separate_calls():
+    mesh = block(2, 2, 2, lift=0.05)
+    mats = _materials()
+
+    def height(stiffness, vmapped):
+        m = dataclasses.replace(mats, volume_stiffness=stiffness)
+        if vmapped:
+            return jax.vmap(lambda mm: physics.simulate(mesh, mm, 20).centroid[-1, 2])(m).sum()
+        return sum(physics.simulate(mesh, jax.tree.map(lambda a, i=i: a[i], m), 20)
+                   .centroid[-1, 2] for i in range(4))
+
+    s = jnp.array([0.9, 0.6, 0.8, 0.4])
+    grad = jax.jit(jax.grad(height), static_argnums=1)
+    g_batched = grad(s, True)
+    np.testing.assert_allclose(g_batched, grad(s, False), rtol=2e-3, atol=1e-9)
+    assert np.all(np.abs(np.asarray(g_batched)) > 0)
+
+
 def test_stride_order_is_a_permutation_that_separates_an_edges_neighbours():
     for n in (0, 1, 2, 7, 128, 1992):
         np.testing.assert_array_equal(np.sort(np.asarray(solver.spread_rows(n))),
@@ -414,7 +485,6 @@ def test_a_failing_body_of_a_disjoint_mesh_fails_alone():
                                   np.asarray(good.centroid)[keep])
 
 
-@pytest.mark.slow  # 70 s; test_gradient checks every parameter's gradient against FD
 def test_gradient_wrt_smooth_phase_matches_finite_differences():
     with jax.enable_x64(True):
         _check_phase_gradient()

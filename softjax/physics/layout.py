@@ -8,6 +8,7 @@ innermost); `simulate` runs one body, `simulate_population` a population sharing
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -420,8 +421,11 @@ def simulate(
 
     Pure, jittable, differentiable and vmappable (over meshes of one padded shape, materials,
     muscles). Memory does not grow with `num_steps` beyond the centroids (and `frames` when
-    `record_every` is set). `num_steps` and `record_every` are static under `jit`. For a
-    population sharing one mesh, `simulate_population` gives the same numbers faster.
+    `record_every` is set). `num_steps` and `record_every` are static under `jit`.
+    `jax.vmap` over materials, muscles or initial velocities (one shared mesh) runs
+    `simulate_population`, the population innermost: the idiomatic
+    `jax.jit(jax.vmap(...))` is the fast path (`_batchable`). Reverse-mode gradients work
+    through it, vmapped or not; forward mode (`jax.jvp`) does not.
 
     Args:
         mesh: one TetMesh (padded or not), placed where it starts (see
@@ -451,9 +455,69 @@ def simulate(
         if iv.shape not in ((3,), (mesh.vertices.shape[0], 3)):
             raise ValueError(f"initial_velocity has shape {iv.shape}; expected (3,) or "
                              f"({mesh.vertices.shape[0]}, 3)")
-    model, state = init(mesh, material, muscles, stiffness_cycle, config, initial_velocity)
-    out = _rollout(model, state, num_steps, record_every)
-    return jax.tree.map(lambda a: a[0], out)
+    args = (mesh, material, muscles, stiffness_cycle, initial_velocity)
+    leaves, tree = jax.tree.flatten(args)
+    counts = tuple(len(jax.tree.leaves(a)) for a in args)
+    return _batchable(num_steps, record_every, config, tree, counts)(*leaves)
+
+
+@functools.lru_cache(maxsize=64)
+def _batchable(num_steps: int, record_every: int | None, config: SimConfig, tree, counts):
+    """`simulate`'s function of the flat leaves of `(mesh, material, muscles, cycle,
+    initial_velocity)` (structure `tree`, `counts` leaves per argument) for these static
+    settings, with a batching rule and the plain reverse-mode derivative.
+
+    Under `jax.vmap` over materials, muscles or initial velocities (mesh and stiffness cycle
+    shared), the rule runs `simulate_population`, bodies innermost: the numbers of batching
+    the plain code (tested), several times faster on a CPU. A batched mesh or cycle
+    (different bodies) is batched as JAX would batch the plain code. `custom_vmap` has no
+    reverse mode of its own, so a `custom_vjp` gives it the plain code's: gradients, of a
+    vmapped simulate too, are the plain code's (forward mode, `jax.jvp`, is not available).
+    The derivative works on flat leaves, so that no `Material` is built from cotangents.
+    """
+    bounds = np.cumsum((0,) + counts)
+
+    def one(*leaves):
+        mesh, material, muscles, cycle, initial_velocity = jax.tree.unflatten(tree, leaves)
+        model, state = init(mesh, material, muscles, cycle, config, initial_velocity)
+        out = _rollout(model, state, num_steps, record_every)
+        return jax.tree.map(lambda a: a[0], out)
+
+    batched_one = jax.custom_batching.custom_vmap(one)
+
+    @batched_one.def_vmap
+    def rule(axis_size, in_batched, *leaves):
+        flags = [in_batched[bounds[i]:bounds[i + 1]] for i in range(5)]
+        if any(flags[0]) or any(flags[3]):  # different meshes or cycles: plain batching
+            axes = tuple(0 if b else None for b in in_batched)
+            out = jax.vmap(one, in_axes=axes)(*leaves)
+            return out, jax.tree.map(lambda _: True, out)
+        leaves = list(leaves)
+        if any(flags[2]):  # muscles: simulate_population takes all of them batched or none
+            for i in range(bounds[2], bounds[3]):
+                if not in_batched[i]:
+                    leaves[i] = jnp.broadcast_to(leaves[i], (axis_size,) + jnp.shape(leaves[i]))
+        mesh, material, muscles, cycle, velocity = jax.tree.unflatten(tree, leaves)
+        if velocity is not None and any(flags[4]):  # unambiguous per-body shape [P, V, 3]
+            v = jnp.asarray(velocity)
+            velocity = jnp.broadcast_to(v[:, None, :] if v.ndim == 2 else v,
+                                        (axis_size, mesh.vertices.shape[0], 3))
+        out = simulate_population(mesh, material, num_steps, muscles, cycle, config,
+                                  velocity, record_every, num_bodies=axis_size)
+        return out, jax.tree.map(lambda _: True, out)
+
+    @jax.custom_vjp
+    def run(*leaves):
+        return batched_one(*leaves)
+
+    def forward(*leaves):
+        return jax.vjp(one, *leaves)
+
+    def backward(pullback, cotangent):
+        return pullback(cotangent)
+
+    run.defvjp(forward, backward)
+    return run
 
 
 def volume(mesh: TetMesh, positions=None):
