@@ -13,6 +13,7 @@ that the ratios share the machine's drift:
 
     python -m bench.paths                 # 200 frames, writes BENCHMARKS.md
     python -m bench.paths --frames 50 --no-write
+    SOFTJAX_XLA_FLAGS=0 python -m bench.paths   # plain jax.jit with XLA's default options
 """
 
 from __future__ import annotations
@@ -107,17 +108,24 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
+    import os
+
+    flags = os.environ.get("SOFTJAX_XLA_FLAGS", "1") != "0"
     rows = run(args.frames, args.repeats)
     body = "\n".join([
         f"Standard scene 16x4x4 (320 tets), 40 bodies, {args.frames} frames of 16 substeps; "
         f"medians of {args.repeats} alternating runs in one process. {machine()}; "
-        f"{versions()}; {time.strftime('%Y-%m-%d')}. `python -m bench.paths`.",
+        f"{versions()}; {time.strftime('%Y-%m-%d')}. "
+        + ("`python -m bench.paths` (XLA_FLAGS set by `import softjax`)." if flags else
+           "`SOFTJAX_XLA_FLAGS=0 python -m bench.paths`: a plain `jax.jit` with XLA's "
+           "default CPU options, as before `import softjax` set them."),
         "",
         table(rows),
     ])
     print(body)
     if not args.no_write:
-        write_section("BENCHMARKS.md", "The path a user writes", body)
+        title = "The path a user writes" + ("" if flags else " (XLA's default options)")
+        write_section("BENCHMARKS.md", title, body)
 
 
 if __name__ == "__main__":

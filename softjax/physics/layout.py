@@ -455,22 +455,24 @@ def simulate(
         if iv.shape not in ((3,), (mesh.vertices.shape[0], 3)):
             raise ValueError(f"initial_velocity has shape {iv.shape}; expected (3,) or "
                              f"({mesh.vertices.shape[0]}, 3)")
-    args = (mesh, material, muscles, stiffness_cycle, initial_velocity)
+    # config travels with the arrays: under a jit its numeric fields may be traced
+    args = (mesh, material, muscles, stiffness_cycle, initial_velocity, config)
     leaves, tree = jax.tree.flatten(args)
     counts = tuple(len(jax.tree.leaves(a)) for a in args)
-    return _batchable(num_steps, record_every, config, tree, counts)(*leaves)
+    return _batchable(num_steps, record_every, tree, counts)(*leaves)
 
 
 @functools.lru_cache(maxsize=64)
-def _batchable(num_steps: int, record_every: int | None, config: SimConfig, tree, counts):
+def _batchable(num_steps: int, record_every: int | None, tree, counts):
     """`simulate`'s function of the flat leaves of `(mesh, material, muscles, cycle,
-    initial_velocity)` (structure `tree`, `counts` leaves per argument) for these static
-    settings, with a batching rule and the plain reverse-mode derivative.
+    initial_velocity, config)` (structure `tree`, `counts` leaves per argument) for these
+    static settings, with a batching rule and the plain reverse-mode derivative.
 
     Under `jax.vmap` over materials, muscles or initial velocities (mesh and stiffness cycle
     shared), the rule runs `simulate_population`, bodies innermost: the numbers of batching
     the plain code (tested), several times faster on a CPU. A batched mesh or cycle
-    (different bodies) is batched as JAX would batch the plain code. `custom_vmap` has no
+    (different bodies), or a batched config value, is batched as JAX would batch the plain
+    code. `custom_vmap` has no
     reverse mode of its own, so a `custom_vjp` gives it the plain code's: gradients, of a
     vmapped simulate too, are the plain code's (forward mode, `jax.jvp`, is not available).
     The derivative works on flat leaves, so that no `Material` is built from cotangents.
@@ -478,7 +480,8 @@ def _batchable(num_steps: int, record_every: int | None, config: SimConfig, tree
     bounds = np.cumsum((0,) + counts)
 
     def one(*leaves):
-        mesh, material, muscles, cycle, initial_velocity = jax.tree.unflatten(tree, leaves)
+        mesh, material, muscles, cycle, initial_velocity, config = jax.tree.unflatten(tree,
+                                                                                      leaves)
         model, state = init(mesh, material, muscles, cycle, config, initial_velocity)
         out = _rollout(model, state, num_steps, record_every)
         return jax.tree.map(lambda a: a[0], out)
@@ -487,8 +490,9 @@ def _batchable(num_steps: int, record_every: int | None, config: SimConfig, tree
 
     @batched_one.def_vmap
     def rule(axis_size, in_batched, *leaves):
-        flags = [in_batched[bounds[i]:bounds[i + 1]] for i in range(5)]
-        if any(flags[0]) or any(flags[3]):  # different meshes or cycles: plain batching
+        flags = [in_batched[bounds[i]:bounds[i + 1]] for i in range(6)]
+        if any(flags[0]) or any(flags[3]) or any(flags[5]):  # different meshes, cycles or
+            # settings per body: JAX's batching of the plain code
             axes = tuple(0 if b else None for b in in_batched)
             out = jax.vmap(one, in_axes=axes)(*leaves)
             return out, jax.tree.map(lambda _: True, out)
@@ -497,7 +501,7 @@ def _batchable(num_steps: int, record_every: int | None, config: SimConfig, tree
             for i in range(bounds[2], bounds[3]):
                 if not in_batched[i]:
                     leaves[i] = jnp.broadcast_to(leaves[i], (axis_size,) + jnp.shape(leaves[i]))
-        mesh, material, muscles, cycle, velocity = jax.tree.unflatten(tree, leaves)
+        mesh, material, muscles, cycle, velocity, config = jax.tree.unflatten(tree, leaves)
         if velocity is not None and any(flags[4]):  # unambiguous per-body shape [P, V, 3]
             v = jnp.asarray(velocity)
             velocity = jnp.broadcast_to(v[:, None, :] if v.ndim == 2 else v,
