@@ -455,18 +455,24 @@ def simulate(
         if iv.shape not in ((3,), (mesh.vertices.shape[0], 3)):
             raise ValueError(f"initial_velocity has shape {iv.shape}; expected (3,) or "
                              f"({mesh.vertices.shape[0]}, 3)")
-    # config travels with the arrays: under a jit its numeric fields may be traced
-    args = (mesh, material, muscles, stiffness_cycle, initial_velocity, config)
+    # A config of host values is a constant of the computation (a cache key, folded in by
+    # XLA); one traced under a caller's jit travels with the arrays.
+    traced = any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(config))
+    args = (mesh, material, muscles, stiffness_cycle, initial_velocity,
+            config if traced else None)
     leaves, tree = jax.tree.flatten(args)
     counts = tuple(len(jax.tree.leaves(a)) for a in args)
-    return _batchable(num_steps, record_every, tree, counts)(*leaves)
+    return _batchable(num_steps, record_every, None if traced else config, tree,
+                      counts)(*leaves)
 
 
 @functools.lru_cache(maxsize=64)
-def _batchable(num_steps: int, record_every: int | None, tree, counts):
+def _batchable(num_steps: int, record_every: int | None, static_config: SimConfig | None,
+               tree, counts):
     """`simulate`'s function of the flat leaves of `(mesh, material, muscles, cycle,
-    initial_velocity, config)` (structure `tree`, `counts` leaves per argument) for these
-    static settings, with a batching rule and the plain reverse-mode derivative.
+    initial_velocity, config)` (structure `tree`, `counts` leaves per argument; config None
+    there when it is `static_config`) for these static settings, with a batching rule and
+    the plain reverse-mode derivative.
 
     Under `jax.vmap` over materials, muscles or initial velocities (mesh and stiffness cycle
     shared), the rule runs `simulate_population`, bodies innermost: the numbers of batching
@@ -482,6 +488,7 @@ def _batchable(num_steps: int, record_every: int | None, tree, counts):
     def one(*leaves):
         mesh, material, muscles, cycle, initial_velocity, config = jax.tree.unflatten(tree,
                                                                                       leaves)
+        config = static_config if config is None else config
         model, state = init(mesh, material, muscles, cycle, config, initial_velocity)
         out = _rollout(model, state, num_steps, record_every)
         return jax.tree.map(lambda a: a[0], out)
@@ -502,6 +509,7 @@ def _batchable(num_steps: int, record_every: int | None, tree, counts):
                 if not in_batched[i]:
                     leaves[i] = jnp.broadcast_to(leaves[i], (axis_size,) + jnp.shape(leaves[i]))
         mesh, material, muscles, cycle, velocity, config = jax.tree.unflatten(tree, leaves)
+        config = static_config if config is None else config
         if velocity is not None and any(flags[4]):  # unambiguous per-body shape [P, V, 3]
             v = jnp.asarray(velocity)
             velocity = jnp.broadcast_to(v[:, None, :] if v.ndim == 2 else v,
