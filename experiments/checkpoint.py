@@ -255,16 +255,17 @@ def find_resumable(root, group: str, experiment: str = "none", exclude=None) -> 
         return None
     exclude = None if exclude is None else os.path.realpath(exclude)
     candidates = [p for p in base.iterdir() if p.is_dir() and os.path.realpath(p) != exclude
-                  and _kind(p) in (None, experiment) and holds_checkpoint(p, experiment)]
+                  and experiment_of(p) in (None, experiment) and holds_checkpoint(p, experiment)]
     return max(candidates, key=lambda p: p.name) if candidates else None
 
 
-def _kind(folder: Path) -> str | None:
-    """The experiment name in `folder/config.yaml` (None: no readable config)."""
+def experiment_of(folder) -> str | None:
+    """The experiment name in `folder/config.yaml`: which kind of run the folder holds
+    (None: no readable config, as in a folder of an older version)."""
     import yaml
 
     try:
-        saved = yaml.safe_load((folder / "config.yaml").read_text())
+        saved = yaml.safe_load((Path(folder) / "config.yaml").read_text())
         return str(saved["experiment"]["name"])
-    except Exception:  # noqa: BLE001 -- an unreadable or older config: kind unknown
+    except Exception:  # noqa: BLE001 -- missing, unreadable or older config: kind unknown
         return None

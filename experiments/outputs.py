@@ -203,14 +203,17 @@ def read_rows(path) -> list[dict]:
     return rows
 
 
-def write_json(path, data) -> None:
-    """Write JSON atomically (non-finite floats as null)."""
+def write_text(path, text: str) -> None:
+    """Write `text` atomically: a temporary file beside `path`, renamed over it."""
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(_jsonable(data), f, indent=2)
-        f.write("\n")
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_json(path, data) -> None:
+    """Write JSON atomically (non-finite floats as null)."""
+    write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
 
 
 def _jsonable(x):

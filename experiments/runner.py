@@ -105,15 +105,6 @@ def saved_config(run_dir: Path) -> DictConfig | None:
     return saved
 
 
-def _experiment_of(folder: Path) -> str | None:
-    try:
-        saved = saved_config(folder)
-    except ValueError:
-        return None
-    return None if saved is None else str(OmegaConf.select(saved, "experiment.name",
-                                                           default="none"))
-
-
 def resolve_run_dir(cfg: DictConfig) -> Path:
     """The folder this invocation writes to (see `AppConfig.run_dir`).
 
@@ -121,7 +112,7 @@ def resolve_run_dir(cfg: DictConfig) -> Path:
         ValueError: resume=true but the folder does not exist, holds no checkpoint of this
             kind of run, or no checkpointed run to resume was found.
     """
-    from experiments.checkpoint import find_resumable, holds_checkpoint
+    from experiments.checkpoint import experiment_of, find_resumable, holds_checkpoint
 
     hydra_dir = hydra_output_dir()
     experiment = cfg.experiment.name
@@ -130,7 +121,7 @@ def resolve_run_dir(cfg: DictConfig) -> Path:
         if cfg.resume:
             if not path.is_dir():
                 raise ValueError(f"resume=true but run_dir={str(path)!r} does not exist")
-            if not holds_checkpoint(path, experiment=_experiment_of(path) or experiment):
+            if not holds_checkpoint(path, experiment=experiment_of(path) or experiment):
                 raise ValueError(f"resume=true but run_dir={str(path)!r} holds no checkpoint "
                                  f"(no checkpoints/ folder with a complete step)")
         return path
@@ -252,7 +243,9 @@ def write_run_config(cfg: DictConfig, run_dir: Path, log_here: bool = False) -> 
     import yaml
 
     run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_write(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    from experiments import outputs
+
+    outputs.write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     key = os.path.realpath(run_dir)
     if key not in _RECORDED:
         _RECORDED.add(key)
@@ -268,12 +261,6 @@ def write_run_config(cfg: DictConfig, run_dir: Path, log_here: bool = False) -> 
             else None
         if source is not None and source.is_dir() and not (run_dir / ".hydra").exists():
             shutil.copytree(source, run_dir / ".hydra")
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 # -------------------------------------------------------------------- progress
@@ -429,8 +416,7 @@ def evolve(job: Job, resume: bool = False, prepared=None) -> dict:
         summary = finish(job, state, metrics.rows, total, interrupted,
                          time.perf_counter() - began)
     else:
-        summary = {"best_fitness": _run_best(metrics.rows)[0],
-                   "status": "complete" if interrupted is None else f"interrupted ({interrupted})"}
+        summary = {"best_fitness": _run_best(metrics.rows)[0], "status": _status(interrupted)}
     ckpt.close()
     if interrupted:
         log.warning("stopped by %s at generation %d/%d; checkpoint saved. Resume with: python "
@@ -466,7 +452,7 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     summary = {
         "scheme": job.name,
         "seed": job.seed,
-        "status": f"interrupted ({interrupted})" if interrupted else "complete",
+        "status": _status(interrupted),
         "generations_done": int(state.generation),
         "generations_total": total,
         # The run's best, and the last generation's (whose individual best/ holds): they
@@ -486,6 +472,10 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     }
     outputs.write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def _status(interrupted: str | None) -> str:
+    return f"interrupted ({interrupted})" if interrupted else "complete"
 
 
 def _run_best(rows) -> tuple[float | None, int | None]:
