@@ -25,7 +25,7 @@ from bench.physics import machine, median_times_alternating, standard_scene, ver
 
 
 def _muscles(mesh, population: int, count: int = 8):
-    import jax
+    """`count` random muscles per body with random square waves (seeded)."""
     import jax.numpy as jnp
     import numpy as np
 
@@ -43,7 +43,7 @@ def _muscles(mesh, population: int, count: int = 8):
                                              jnp.float32),
                            duty=jnp.asarray(rng.uniform(0.2, 0.8, (population, count)),
                                             jnp.float32),
-                           active=jnp.ones((population, count), bool)), jax
+                           active=jnp.ones((population, count), bool))
 
 
 def run(frames: int, repeats: int, population: int = 40, size: str = "16x4x4",
@@ -57,7 +57,7 @@ def run(frames: int, repeats: int, population: int = 40, size: str = "16x4x4",
     mesh, config, _ = standard_scene(size, substeps)
     full = lambda v: jnp.full((population,), v, jnp.float32)
     material = physics.Material(full(1.0), full(1.0), full(0.5), full(0.5))
-    muscles, _ = _muscles(mesh, population)
+    muscles = _muscles(mesh, population)
 
     def user(m, mu=None):
         return physics.simulate(mesh, m, frames, muscles=mu, config=config).centroid
