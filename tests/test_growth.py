@@ -10,7 +10,6 @@ and one count for the population, as the issue states), and `trajectory`.
 from __future__ import annotations
 
 import collections
-import importlib
 import os
 import tempfile
 
@@ -24,11 +23,10 @@ from hypothesis import strategies as st
 
 from softjax import lsystem
 from softjax import mesh as M
+from softjax.lsystem import growth
 from softjax.lsystem.genome import NUM_USED
-from softjax.lsystem.reference import seed_vertices
+from softjax.lsystem.spec import MERGE_TOLERANCE, seed_vertices
 from softjax.mesh.tetmesh import TET_FACES, TetMesh, exposed_faces, signed_volumes, unique_edges
-
-impl = importlib.import_module("softjax.lsystem.grow")  # lsystem.grow is the function
 
 CAP = lsystem.Capacity(256)
 TINY = lsystem.Capacity(8, max_iterations=6)
@@ -104,7 +102,7 @@ def assert_valid(grown, passing_through=False):
     M.validate(grown.mesh)
     assert signed_volumes(x, tets).min() > 0
     gaps = np.linalg.norm(x[:, None] - x[None], axis=-1) + np.eye(len(x))
-    assert gaps.min() > impl.MERGE_TOLERANCE * EDGE
+    assert gaps.min() > MERGE_TOLERANCE * EDGE
     assert abs(x[:, 2].min()) < 1e-7
     assert np.array_equal(np.unique(tets), np.arange(len(x)))
     h, a, b = r["ties"].T
@@ -469,13 +467,25 @@ def test_a_population_grown_in_one_call_equals_one_by_one():
         assert_same(_one(grown, i), lsystem.grow_reference(np.asarray(population[i]), 7, CAP))
 
 
+def test_the_reference_takes_nothing_from_the_code_it_checks():
+    import ast
+    import inspect
+
+    from softjax.lsystem import reference
+    tree = ast.parse(inspect.getsource(reference))
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert "softjax.lsystem.spec" in modules
+    assert not {m for m in modules if m.startswith("softjax.lsystem.growth")}, modules
+
+
 def test_changing_iterations_does_not_recompile():
     population = jax.vmap(lsystem.random_genome)(jax.random.split(jax.random.key(4), BATCH))
     extended = lsystem.parse(lsystem.format(lsystem.TABLE2) + "\nseed -> [BADC]")
     grow(lsystem.TABLE2, 1, CAP)
     grow_population(population, 1, CAP)
     grow_each(population, jnp.ones(BATCH, jnp.int32), CAP)
-    before = impl.TRACES["grow"]
+    before = growth.TRACES["grow"]
     for n in (0, 2, 3, 7, 12):
         grow(lsystem.TABLE2, n, CAP)
         grow(lsystem.TABLE2, jnp.int32(n), CAP)
@@ -483,7 +493,7 @@ def test_changing_iterations_does_not_recompile():
         grow(extended, n, CAP)  # plain and extended genomes share the compilation
         grow_population(population, n, CAP)
         grow_each(population, (jnp.arange(BATCH) + n) % 13, CAP)
-    assert impl.TRACES["grow"] == before
+    assert growth.TRACES["grow"] == before
 
 
 def test_trajectory_holds_every_stage():

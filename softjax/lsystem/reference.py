@@ -57,13 +57,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from softjax.lsystem.genome import DIVIDE, GROW, RELABEL, check_genome, split_seed
-from softjax.lsystem.grow import (
+from softjax.lsystem.spec import (
     DIAGONAL_TIE,
     MERGE_TOLERANCE,
     MIN_EDGE,
     SEED_EDGE,
     Capacity,
     Grown,
+    seed_vertices,
 )
 from softjax.mesh.tetmesh import TET_EDGES, TET_FACES, TetMesh, unique_edges
 
@@ -76,20 +77,6 @@ _RINGS = [
     [(0, 1), (0, 3), (2, 3), (1, 2)],
     [(0, 1), (0, 2), (2, 3), (1, 3)],
 ]
-
-
-def seed_vertices(edge: float = SEED_EDGE) -> np.ndarray:
-    """The seed tetrahedron: `v0 v1 v2` counter-clockwise seen from above on `z = 0`, `v3` on
-    top, regular with edge `edge` metres, `f64[4, 3]`."""
-    s3 = math.sqrt(3.0)
-    return np.array(
-        [
-            [-edge / 2, -edge * s3 / 6, 0.0],
-            [edge / 2, -edge * s3 / 6, 0.0],
-            [0.0, edge * s3 / 3, 0.0],
-            [0.0, 0.0, edge * math.sqrt(2.0 / 3.0)],
-        ]
-    )
 
 
 # Small 3-vector arithmetic on tuples: plain Python is much faster than NumPy at this size.

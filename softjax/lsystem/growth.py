@@ -27,105 +27,23 @@ Afterwards the next queue is assembled with prefix sums: each entry contributes 
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Int
 
 from softjax.lsystem.genome import GROW, RELABEL, SEED, check_genome
+from softjax.lsystem.spec import (
+    DIAGONAL_TIE,
+    MERGE_TOLERANCE,
+    MIN_EDGE,
+    SEED_EDGE,
+    Capacity,
+    Grown,
+    seed_vertices,
+)
 from softjax.mesh.tetmesh import TET_EDGES, TET_FACES, TetMesh
-
-SEED_EDGE = 0.1
-"""Default edge length of the seed tetrahedron, metres."""
-MERGE_TOLERANCE = 1e-4
-"""Two points closer than this fraction of the seed edge are one place."""
-MIN_EDGE = 0.01
-"""A divide whose children would have an edge shorter than this fraction of the seed edge is
-blocked (without it, a corner divided again and again shrinks below float precision)."""
-DIAGONAL_TIE = 1e-4
-"""Octahedron diagonals within this relative length of the shortest count as equally short."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Capacity:
-    """Static buffer sizes of a growth (hashable: pass it as a static argument).
-
-    Attributes:
-        max_tets: tets that fit.
-        max_vertices: vertices that fit; default `max_tets + 3`, which never binds before
-            `max_tets` (a grow adds 1 tet and at most 1 vertex, a divide 7 tets and at most 6).
-        max_faces: exposed faces that fit (also the queue length); default `2 * max_tets + 2`,
-            which never binds first either (a grow adds 2 exposed faces, a divide at most 9
-            per 7 tets after the lone seed's 12).
-        max_iterations: the largest `iterations` a compiled growth accepts.
-    """
-
-    max_tets: int = 4096
-    max_vertices: int | None = None
-    max_faces: int | None = None
-    max_iterations: int = 100
-
-    def __post_init__(self):
-        def check(name, value, lowest):
-            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < lowest:
-                raise ValueError(f"Capacity.{name} must be an int >= {lowest}, got {value!r}")
-
-        check("max_tets", self.max_tets, 1)
-        if self.max_vertices is None:
-            object.__setattr__(self, "max_vertices", int(self.max_tets) + 3)
-        if self.max_faces is None:
-            object.__setattr__(self, "max_faces", 2 * int(self.max_tets) + 2)
-        check("max_vertices", self.max_vertices, 4)
-        check("max_faces", self.max_faces, 4)
-        check("max_iterations", self.max_iterations, 0)
-        for name in ("max_tets", "max_vertices", "max_faces", "max_iterations"):
-            object.__setattr__(self, name, int(getattr(self, name)))
-
-    @property
-    def max_edges(self) -> int:
-        """Unique edges that can occur: at most 3 new a grow, 25 new per 7 tets a divide."""
-        return 4 * self.max_tets + 4
-
-    @property
-    def max_ties(self) -> int:
-        """Ties that can occur: a vertex is tied at most once."""
-        return self.max_vertices
-
-    @classmethod
-    def of(cls, capacity) -> Capacity:
-        """`capacity` as a Capacity; an int is `max_tets`."""
-        if isinstance(capacity, Capacity):
-            return capacity
-        if isinstance(capacity, int | np.integer) and not isinstance(capacity, bool):
-            return cls(max_tets=int(capacity))
-        raise ValueError(f"capacity must be a Capacity or an int max_tets, got {capacity!r}")
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Grown:
-    """A grown body.
-
-    Attributes:
-        mesh: the padded `TetMesh`, lowest point on `z = 0`; `faces` are the exposed faces,
-            in the order of their tets' rows and local face index.
-        face_labels: label of each face of `mesh.faces`, `i32[max_faces]`, -1 where padded.
-        queue: the growth queue, front first, as indices into `mesh.faces`,
-            `i32[max_faces]`, -1 where padded.
-        overflowed: some rule application was skipped for lack of room, `bool[]`.
-        tets_per_iteration: tets after `i` iterations, `i32[max_iterations + 1]`; entries
-            past the last iteration repeat the final count.
-    """
-
-    mesh: TetMesh
-    face_labels: Int[Array, " max_faces"]
-    queue: Int[Array, " max_faces"]
-    overflowed: Bool[Array, ""]
-    tets_per_iteration: Int[Array, " stages"]
-
 
 # -------------------------------------------------------------------- static tables
 # Local points of a divide: the parent's vertices 0..3, then the midpoints of its edges in
@@ -184,15 +102,6 @@ _BLOCK = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], n
 _HASH_PRIMES = np.array([73856093, 19349663, 83492791], np.int32)
 _WINDOW = 4  # hash rows read per probe step
 _BIG = np.int32(2**30)
-
-
-def _seed_vertices(edge):
-    s3 = np.sqrt(3.0)
-    return np.array(
-        [[-edge / 2, -edge * s3 / 6, 0.0], [edge / 2, -edge * s3 / 6, 0.0],
-         [0.0, edge * s3 / 3, 0.0], [0.0, 0.0, edge * np.sqrt(2.0 / 3.0)]],
-        dtype=np.float32,
-    )
 
 
 # -------------------------------------------------------------------- spatial hash
@@ -385,7 +294,7 @@ class _State(NamedTuple):
 def _initial_state(genome, cap: Capacity, space: _Space, seed_edge):
     i32 = jnp.int32
     layout = _Layout(cap, space)
-    seed = jnp.asarray(_seed_vertices(seed_edge))
+    seed = jnp.asarray(seed_vertices(seed_edge).astype(np.float32))
     extended = genome[-1, 0] == SEED
     seed_labels = jnp.where(extended, genome[-1, 1:5], jnp.arange(4, dtype=i32))
     heap = jnp.zeros(layout.size, i32)
@@ -974,6 +883,7 @@ def _trajectory_impl(genome, iterations: int, capacity: Capacity, seed_edge: flo
     return stages
 
 
+_DEFAULT_CAPACITY = Capacity()
 _grow_jit = jax.jit(_grow_impl, static_argnums=(2, 3))
 _trajectory_jit = jax.jit(_trajectory_impl, static_argnums=(1, 2, 3))
 
@@ -991,7 +901,7 @@ def _check_arguments(genome, capacity, seed_edge):
     return jnp.asarray(genome, jnp.int32), capacity, float(seed_edge)
 
 
-def grow(genome, iterations, capacity=Capacity(), seed_edge: float = SEED_EDGE) -> Grown:
+def grow(genome, iterations, capacity=_DEFAULT_CAPACITY, seed_edge: float = SEED_EDGE) -> Grown:
     """Grow a body from the seed tetrahedron by `iterations` applications of the ruleset.
 
     Pure JAX and jit-compiled once per number of labels K, batch and `capacity` (a concrete
@@ -1024,7 +934,8 @@ def grow(genome, iterations, capacity=Capacity(), seed_edge: float = SEED_EDGE) 
     return _grow_jit(genome, jnp.asarray(iterations, jnp.int32), capacity, seed_edge)
 
 
-def trajectory(genome, iterations: int, capacity=Capacity(), seed_edge: float = SEED_EDGE) -> Grown:
+def trajectory(genome, iterations: int, capacity=_DEFAULT_CAPACITY,
+               seed_edge: float = SEED_EDGE) -> Grown:
     """Every stage of a growth, from the seed (stage 0) to `iterations`.
 
     Args:
