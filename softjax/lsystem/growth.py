@@ -21,12 +21,20 @@ and divide entries go through a sequential `while_loop`, one O(1) step each:
 - When fewer than 7 tets fit, divides cannot apply and the loop jumps to the next grow; when
   none fits it stops: a saturated body costs only the vectorised part of an iteration.
 
+A step (`_step`) reads the next `_RUN` entries (`_read_entries`), decides either the first
+one's divide or the run of grows up to the next divide, and returns its heap changes as one list of
+writes, stage by stage (`_vertex_writes`, ..., `_outcome_writes`); they are written at the
+start of the next step (see `_apply`).
+
 Afterwards the next queue is assembled with prefix sums: each entry contributes its face
 (relabelled, skipped or blocked) if the face survived the iteration, or its new faces.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import math
 from typing import NamedTuple
 
 import jax
@@ -122,23 +130,42 @@ class _Space:
         self.size = 1 << int(np.ceil(np.log2(8 * capacity.max_vertices)))  # load <= 1/8
 
 
+@dataclasses.dataclass(frozen=True)
 class _Layout:
     """Where each array lives in the heap, one flat `i32` array holding everything the
-    sequential step writes (vertex positions as float bits). One array means one scatter a
-    step, and XLA never has to copy an array to order a read of it before a write to
-    another. The last element is junk: a write that must not happen goes there."""
+    sequential step writes (vertex positions as float bits); all fields are offsets into it
+    except `size`. Built by `_layout`.
 
-    def __init__(self, cap: Capacity, space: _Space):
-        offset = 0
-        for name, size in (("vertices", 3 * cap.max_vertices),
-                           ("parents", 2 * cap.max_vertices), ("tets", 4 * cap.max_tets),
-                           ("faces", 4 * cap.max_tets), ("table", 8 * space.size),
-                           ("divided", cap.max_tets), ("outcome", cap.max_faces),
-                           ("items", 2 * cap.max_faces)):
-            setattr(self, name, offset)
-            offset += size
-        self.junk = offset
-        self.size = offset + 1
+    One array means one scatter a step, and XLA never has to copy an array to order a read of
+    it before a write to another. The last element, `junk`, takes the writes that must not
+    happen.
+    """
+
+    vertices: int  # 3 per vertex: position bits
+    parents: int  # 2 per vertex: the edge (lower end first) a midpoint halves, else -1 -1
+    tets: int  # 4 per tet row: its vertices
+    faces: int  # 4 per tet row: its face slots' packed info (`_pack`)
+    table: int  # 8 per spatial-hash row (see `_Space`)
+    divided: int  # 1 per tet row: `stamp * (max_faces + 1) + position` of its divide
+    outcome: int  # 1 per queue position: `stamp * 4 + 1` applied, `+ 2` blocked
+    items: int  # 2 per enqueued item: (face slot, queue position of the entry it came from)
+    junk: int
+    size: int
+
+
+def _layout(cap: Capacity, space: _Space) -> _Layout:
+    """The heap layout for `cap` and `space`, regions in field order."""
+    vertices = 0
+    parents = vertices + 3 * cap.max_vertices
+    tets = parents + 2 * cap.max_vertices
+    faces = tets + 4 * cap.max_tets
+    table = faces + 4 * cap.max_tets
+    divided = table + 8 * space.size
+    outcome = divided + cap.max_tets
+    items = outcome + cap.max_faces
+    junk = items + 2 * cap.max_faces
+    return _Layout(vertices=vertices, parents=parents, tets=tets, faces=faces, table=table,
+                   divided=divided, outcome=outcome, items=items, junk=junk, size=junk + 1)
 
 
 def _hash(cells, size):
@@ -248,6 +275,7 @@ def _insert(heap, layout, points, vertices, active, window, space: _Space):
 # rotation says which vertex is the face's `a`: its (a, b, c) is TET_FACES[k] rotated by it.
 _ROT_SHIFT, _EXPOSED = 8, 1 << 10
 _RUN = 6  # grow entries decided per step (a divide looks up 6 points anyway)
+assert _RUN == len(TET_EDGES), "a step's lanes are a run's grows or a divide's edges"
 
 
 def _pack(label, rot, exposed):
@@ -293,7 +321,7 @@ class _State(NamedTuple):
 
 def _initial_state(genome, cap: Capacity, space: _Space, seed_edge):
     i32 = jnp.int32
-    layout = _Layout(cap, space)
+    layout = _layout(cap, space)
     seed = jnp.asarray(seed_vertices(seed_edge).astype(np.float32))
     extended = genome[-1, 0] == SEED
     seed_labels = jnp.where(extended, genome[-1, 1:5], jnp.arange(4, dtype=i32))
@@ -357,10 +385,90 @@ def _masked_while(more, step, carry):
     return run(carry)
 
 
-_NUM_WRITES = 18 + 12 + 48 + 32 + 33 + 36 + 6 + 1  # vertices, parents, hash, tets, ...
+class _Tables(NamedTuple):
+    """What an iteration's sequential loop reads and never changes. (They travel in the carry:
+    a custom_vmap may not close over batched values.) `F` is `max_faces`, the queue length;
+    the *list* is the iteration's grow and divide entries in queue order."""
+
+    listed: jax.Array  # i32[F]: queue position of each list place (F - 1 past the end)
+    entry: jax.Array  # i32[F, 3]: per queue position, its (face slot, label, op)
+    num_listed: jax.Array  # i32[]
+    next_grow: jax.Array  # i32[F + 1]: per list place, the first grow's place from it on
+    qpos: jax.Array  # i32[4T + 4]: per face slot, its position in this iteration's queue
+    ops: jax.Array  # i32[K]: the rules' operations
+    labels: jax.Array  # i32[K, 4]: the rules' labels
+    stamp: jax.Array  # i32[]: this iteration's mark (iteration + 1) on the scratch regions
 
 
-def _apply(c):
+class _Carry(NamedTuple):
+    """The sequential loop's state between two steps."""
+
+    tables: _Tables
+    cursor: jax.Array  # i32[]: the list place of the next entry to decide
+    heap: jax.Array  # i32[layout.size], without the pending writes
+    num_tets: jax.Array  # i32[], counts after the pending writes
+    num_vertices: jax.Array
+    num_exposed: jax.Array
+    num_items: jax.Array  # i32[]: items enqueued by the iteration so far
+    pending: tuple[jax.Array, jax.Array]  # (at, values) i32[_NUM_WRITES]: the last step's
+
+
+class _Entries(NamedTuple):
+    """The next `_RUN` entries of the list (the lanes, axis `R`), and their tets as the heap
+    holds them. A step either divides the first lane's tet or grows on a run of lanes."""
+
+    active: jax.Array  # bool[]: the loop has work left (else the step changes nothing)
+    position: jax.Array  # i32[R]: queue position
+    slot: jax.Array  # i32[R]: face slot, 4 * row + local
+    row: jax.Array  # i32[R]: tet row
+    local: jax.Array  # i32[R]: local face index
+    run: jax.Array  # i32[]: grow lanes before the first divide (0: the first lane divides)
+    is_divide: jax.Array  # bool[]: run == 0
+    tet: jax.Array  # i32[R, 4]: the row's vertices
+    info: jax.Array  # i32[R, 4]: the row's face slots' packed info
+    face_info: jax.Array  # i32[R]: the entry's own face slot's packed info
+    divided_at: jax.Array  # i32[R]: queue position of the row's divide this iteration, or _BIG
+    corners: jax.Array  # f32[R, 4, 3]: the row's vertex positions
+    rule: jax.Array  # i32[R, 4]: the labels of the entry's rule
+
+
+class _Grows(NamedTuple):
+    """The outcome of growing on the run's lanes (axis `R`)."""
+
+    grown: jax.Array  # bool[R]: a tet is built
+    blocked: jax.Array  # bool[R]: fits, but a vertex is where the apex would go
+    rank: jax.Array  # i32[R]: tets grown on earlier lanes
+    count: jax.Array  # i32[]: tets grown
+
+
+class _Cut(NamedTuple):
+    """The geometry of dividing the first lane's tet."""
+
+    midpoints: jax.Array  # f32[6, 3]: of its edges, in TET_EDGES order
+    diagonal: jax.Array  # i32[]: the octahedron diagonal cut (see `_CHILDREN`)
+    shortest: jax.Array  # f32[]: the children's shortest edge
+
+
+class _Divide(NamedTuple):
+    """The outcome of dividing the first lane's tet (meaningless unless `is_divide`)."""
+
+    applied: jax.Array  # bool[]
+    blocked: jax.Array  # bool[]: fits, but too small or a midpoint lands on a foreign vertex
+    is_new: jax.Array  # bool[6]: per edge, no vertex at its midpoint yet
+    num_new: jax.Array  # i32[]
+    midpoint_ids: jax.Array  # i32[6]: per edge, the midpoint's vertex (found, or appended)
+    edge_ends: jax.Array  # i32[6, 2]: per edge, its ends (lower first)
+    exposed: jax.Array  # bool[4]: per parent face, exposed
+    num_exposed: jax.Array  # i32[]
+    num_enqueued: jax.Array  # i32[]: sub-faces enqueued (0 unless applied)
+    child_rows: jax.Array  # i32[8]: the parent's row, then the 7 appended
+    queue_pos: jax.Array  # i32[4]: per parent face, its position in this iteration's queue
+    sub_child: jax.Array  # i32[4, 4]: per parent face and sub-face, the child it lands on
+    sub_slot: jax.Array  # i32[4, 4]: ... that child's local face
+    sub_rot: jax.Array  # i32[4, 4]: ... and that face's rotation
+
+
+def _apply(c: _Carry) -> _Carry:
     """Write the heap changes decided by the previous step.
 
     The step is software-pipelined: it first writes what the previous step decided, then
@@ -368,288 +476,433 @@ def _apply(c):
     decide, write), XLA cannot always order the reads before the in-place write and copies
     the whole heap every step.
     """
-    at, values = c["pending"]
-    return dict(c, heap=c["heap"].at[at].set(values, mode="promise_in_bounds"))
+    at, values = c.pending
+    return c._replace(heap=c.heap.at[at].set(values, mode="promise_in_bounds"))
 
 
-def _no_writes(layout):
+def _no_writes(layout: _Layout):
+    """A step's worth of writes that change nothing (all to junk)."""
     i32 = jnp.int32
     return jnp.full(_NUM_WRITES, layout.junk, i32), jnp.zeros(_NUM_WRITES, i32)
 
 
-def _step(c, cap: Capacity, space: _Space, layout: _Layout, min_edge):
-    """Write the previous step's changes, then decide the next divide entry's, or the next
-    run of up to `_RUN` grow entries' (a no-op once the iteration's loop is done)."""
-    i32 = jnp.int32
-    num_faces, num_tets, num_verts = cap.max_faces, cap.max_tets, cap.max_vertices
-    junk = layout.junk
-    c = _apply(c)
-    heap, k_ = c["heap"], c["const"]
-    active = _more(c, cap)
-    lanes = jnp.arange(_RUN, dtype=i32)
-    local4 = jnp.arange(4, dtype=i32)
-    p6 = k_["struct_pos"][jnp.minimum(c["i"] + lanes, num_faces - 1)]
-    entry = k_["entry"][p6]  # [6, 3]: slot, label, op
-    s6, label6 = entry[:, 0], entry[:, 1]
-    t6, k6 = s6 // 4, s6 % 4
-    # The run: the grow entries before the first divide among the next six (0: a divide).
-    is_grow_lane = (entry[:, 2] == GROW) & (c["i"] + lanes < k_["num_struct"])
-    run = jnp.sum(jnp.cumprod(is_grow_lane.astype(i32)), dtype=i32)
-    is_div = run == 0
-    rows6 = _rows(heap, layout.tets + 4 * t6, 4)
-    info6 = _rows(heap, layout.faces + 4 * t6, 4)
-    stamp6 = heap[layout.divided + t6]
-    # Marks are stamped with the iteration, so the scratch regions need no reset.
-    this = k_["stamp"]
-    divided6 = jnp.where(stamp6 // (num_faces + 1) == this, stamp6 % (num_faces + 1), _BIG)
-    corners6 = _floats(_rows(heap, layout.vertices + 3 * rows6, 3))  # [6, 4, 3]
-    rules6 = k_["labels"][label6]  # [6, 4]
-    nt, nv, ne = c["num_tets"], c["num_vertices"], c["num_exposed"]
+def _more(c: _Carry, cap: Capacity):
+    return (c.cursor < c.tables.num_listed) & (c.num_tets < cap.max_tets)
 
-    # A run of grows: the apexes over the faces (a, b, c), outward.
-    rot6 = _rot(jnp.take_along_axis(info6, k6[:, None], 1)[:, 0])
-    local = jnp.take_along_axis(jnp.asarray(TET_FACES)[k6], (rot6[:, None] + jnp.arange(3)) % 3,
-                                axis=1)  # [6, 3]
-    face6 = jnp.take_along_axis(rows6, local, 1)
-    pa, pb, pc = (jnp.take_along_axis(corners6, local[:, j, None, None], 1)[:, 0] for j in range(3))
+
+def _read_entries(c: _Carry, cap: Capacity, layout: _Layout) -> _Entries:
+    """The next `_RUN` list entries from the cursor, and their tets from the heap."""
+    i32 = jnp.int32
+    heap, tables, num_faces = c.heap, c.tables, cap.max_faces
+    lanes = jnp.arange(_RUN, dtype=i32)
+    position = tables.listed[jnp.minimum(c.cursor + lanes, num_faces - 1)]
+    entry = tables.entry[position]  # [R, 3]: slot, label, op
+    slot, label = entry[:, 0], entry[:, 1]
+    row, local = slot // 4, slot % 4
+    is_grow = (entry[:, 2] == GROW) & (c.cursor + lanes < tables.num_listed)
+    run = jnp.sum(jnp.cumprod(is_grow.astype(i32)), dtype=i32)
+    tet = _rows(heap, layout.tets + 4 * row, 4)
+    info = _rows(heap, layout.faces + 4 * row, 4)
+    # Marks are stamped with the iteration, so the scratch regions need no reset.
+    mark = heap[layout.divided + row]
+    divided_at = jnp.where(mark // (num_faces + 1) == tables.stamp, mark % (num_faces + 1), _BIG)
+    return _Entries(
+        active=_more(c, cap), position=position, slot=slot, row=row, local=local, run=run,
+        is_divide=run == 0, tet=tet, info=info,
+        face_info=jnp.take_along_axis(info, local[:, None], 1)[:, 0], divided_at=divided_at,
+        corners=_floats(_rows(heap, layout.vertices + 3 * tet, 3)), rule=tables.labels[label])
+
+
+def _grow_geometry(e: _Entries):
+    """Per lane, the face `(a, b, c)` it would grow on (`i32[R, 3]`, wound outward) and the
+    apex of that grow (`f32[R, 3]`)."""
+    local = jnp.take_along_axis(jnp.asarray(TET_FACES)[e.local],
+                                (_rot(e.face_info)[:, None] + jnp.arange(3)) % 3, axis=1)
+    face = jnp.take_along_axis(e.tet, local, 1)
+    pa, pb, pc = (jnp.take_along_axis(e.corners, local[:, j, None, None], 1)[:, 0]
+                  for j in range(3))
     normal = jnp.cross(pb - pa, pc - pa)
     mean_edge = (_norm(pb - pa) + _norm(pc - pb) + _norm(pa - pc)) / 3
-    apex6 = (pa + pb + pc) / 3 + normal * (np.sqrt(2.0 / 3.0) * mean_edge / _norm(normal))[:, None]
+    apex = (pa + pb + pc) / 3 + normal * (np.sqrt(2.0 / 3.0) * mean_edge / _norm(normal))[:, None]
+    return face, apex
 
-    # A divide of the first entry's tet: midpoints, cut diagonal, children's shortest edge.
-    p, t, k = p6[0], t6[0], k6[0]
-    parent, corners, info4 = rows6[0], corners6[0], info6[0]
+
+def _divide_geometry(e: _Entries) -> _Cut:
+    """Midpoints, cut diagonal and children's shortest edge of the first lane's tet."""
+    corners = e.corners[0]
     end_a, end_b = corners[jnp.asarray(TET_EDGES[:, 0])], corners[jnp.asarray(TET_EDGES[:, 1])]
-    mids = (end_a + end_b) / 2  # [6, 3]
     ends = corners[jnp.asarray(_DIAGONAL_ENDS)]  # [3, 2, 2, 3]
     diag_len = _norm(ends[:, 0].sum(1) - ends[:, 1].sum(1)) / 2
-    d = jnp.argmax(diag_len <= jnp.min(diag_len) * (1 + DIAGONAL_TIE))
-    shortest = jnp.minimum(jnp.min(_norm(end_a - end_b)) / 2, jnp.min(diag_len))
+    return _Cut(
+        midpoints=(end_a + end_b) / 2,
+        diagonal=jnp.argmax(diag_len <= jnp.min(diag_len) * (1 + DIAGONAL_TIE)),
+        shortest=jnp.minimum(jnp.min(_norm(end_a - end_b)) / 2, jnp.min(diag_len)),
+    )
 
-    points = jnp.where(is_div, mids, apex6)
-    found, window = _lookup(heap, layout, points, space)
 
-    # Grow outcomes in queue order: capacity first (skipped), then a vertex where the apex
-    # would go (blocked) -- an existing one, or an earlier apex of this run.
-    valid_g = active & (lanes < run) & (divided6 > p6)
-    gap = apex6[:, None, :] - apex6[None, :, :]
+def _grow_outcomes(c: _Carry, e: _Entries, apex, found, cap: Capacity, space: _Space) -> _Grows:
+    """Grow outcomes in queue order: capacity first (skipped), then a vertex where the apex
+    would go (blocked): an existing one (`found`, `i32[R]`), or an earlier apex of the run."""
+    i32 = jnp.int32
+    lanes = jnp.arange(_RUN, dtype=i32)
+    valid = e.active & (lanes < e.run) & (e.divided_at > e.position)
+    gap = apex[:, None, :] - apex[None, :, :]
     close = jnp.sum(gap * gap, -1) <= space.tolerance**2
-    grown, blocked_g, count = [], [], i32(0)
+    grown, blocked, count = [], [], i32(0)
     for j in range(_RUN):  # unrolled, scalar logic
-        fits = (nt + count < num_tets) & (nv + count < num_verts) & (
-            ne + 2 * count + 2 <= num_faces)
+        fits = ((c.num_tets + count < cap.max_tets) & (c.num_vertices + count < cap.max_vertices)
+                & (c.num_exposed + 2 * count + 2 <= cap.max_faces))
         taken = found[j] >= 0
         for m in range(j):
             taken = taken | (grown[m] & close[j, m])
-        grown.append(valid_g[j] & fits & ~taken)
-        blocked_g.append(valid_g[j] & fits & taken)
+        grown.append(valid[j] & fits & ~taken)
+        blocked.append(valid[j] & fits & taken)
         count = count + grown[j]
-    grown, blocked_g = jnp.stack(grown), jnp.stack(blocked_g)
-    rank = jnp.cumsum(grown) - grown
-    num_grown = jnp.sum(grown, dtype=i32)
+    grown, blocked = jnp.stack(grown), jnp.stack(blocked)
+    return _Grows(grown=grown, blocked=blocked, rank=jnp.cumsum(grown) - grown,
+                  count=jnp.sum(grown, dtype=i32))
 
-    # Divide outcome.
-    valid_d = active & is_div & (divided6[0] > p)
+
+def _divide_outcome(c: _Carry, e: _Entries, cut: _Cut, found, cap: Capacity, layout: _Layout,
+                    min_edge) -> _Divide:
+    """Whether the first lane's divide applies, given the vertices at its midpoints (`found`,
+    `i32[6]`), and where its pieces go.
+
+    A midpoint may reuse only the recorded midpoint of the same edge (a neighbour's hanging
+    node); landing on any other vertex (another edge's midpoint, an apex: parts of the body
+    that grew into each other) blocks the divide, as an apex on a vertex blocks a grow.
+    """
+    i32 = jnp.int32
+    local_faces = jnp.arange(4, dtype=i32)  # [4]: a tet's local face indices
+    nt, nv = c.num_tets, c.num_vertices
+    parent, info = e.tet[0], e.info[0]
+    valid = e.active & e.is_divide & (e.divided_at[0] > e.position[0])
     is_new = found < 0
     num_new = jnp.sum(is_new, dtype=i32)
-    exposed4 = _exposed(info4)
-    num_exp = jnp.sum(exposed4, dtype=i32)
-    fits_d = (nt + 7 <= num_tets) & (nv + num_new <= num_verts) & (ne + 3 * num_exp <= num_faces)
-    # A midpoint may reuse only the recorded midpoint of the same edge (a neighbour's hanging
-    # node); landing on any other vertex (another edge's midpoint, an apex: parts of the body
-    # that grew into each other) blocks the divide, as an apex on a vertex blocks a grow.
-    ends = jnp.sort(parent[jnp.asarray(TET_EDGES)], axis=1)  # [6, 2]
-    recorded = _rows(heap, layout.parents + 2 * jnp.maximum(found, 0), 2)  # [6, 2]
-    foreign = jnp.any((found >= 0) & jnp.any(recorded != ends, axis=1))
-    apply_d = valid_d & fits_d & (shortest >= min_edge) & ~foreign
-    blocked_d = valid_d & fits_d & ((shortest < min_edge) | foreign)
+    exposed = _exposed(info)
+    num_exposed = jnp.sum(exposed, dtype=i32)
+    fits = ((nt + 7 <= cap.max_tets) & (nv + num_new <= cap.max_vertices)
+            & (c.num_exposed + 3 * num_exposed <= cap.max_faces))
+    edge_ends = jnp.sort(parent[jnp.asarray(TET_EDGES)], axis=1)  # [6, 2]
+    recorded = _rows(c.heap, layout.parents + 2 * jnp.maximum(found, 0), 2)  # [6, 2]
+    foreign = jnp.any((found >= 0) & jnp.any(recorded != edge_ends, axis=1))
+    applied = valid & fits & (cut.shortest >= min_edge) & ~foreign
+    lookup = (cut.diagonal, local_faces[:, None], _rot(info)[:, None], local_faces[None, :])
+    return _Divide(
+        applied=applied,
+        blocked=valid & fits & ((cut.shortest < min_edge) | foreign),
+        is_new=is_new, num_new=num_new,
+        midpoint_ids=jnp.where(is_new, nv + jnp.cumsum(is_new) - 1, found),
+        edge_ends=edge_ends, exposed=exposed, num_exposed=num_exposed,
+        num_enqueued=jnp.where(applied, 4 * num_exposed, 0),
+        child_rows=jnp.concatenate([e.row[0][None], nt + jnp.arange(7, dtype=i32)]),
+        queue_pos=c.tables.qpos[4 * e.row[0] + local_faces],
+        sub_child=jnp.asarray(_SUB_CHILD)[lookup], sub_slot=jnp.asarray(_SUB_SLOT)[lookup],
+        sub_rot=jnp.asarray(_SUB_ROT)[lookup],
+    )
 
-    # New vertices (apexes, or the midpoints not found, in edge order) and their hash rows.
-    mid_ids = jnp.where(is_new, nv + jnp.cumsum(is_new) - 1, found)
-    new_ids = jnp.where(is_div, jnp.where(apply_d & is_new, mid_ids, -1),
-                        jnp.where(grown, nv + rank, -1))
-    vertex_at = jnp.where(new_ids[:, None] >= 0,
-                          layout.vertices + 3 * new_ids[:, None] + jnp.arange(3), junk)
-    table_at, table_values = _insert(heap, layout, points, jnp.maximum(new_ids, 0), new_ids >= 0,
-                                     window, space)
-    # A divide records each midpoint's parent edge (new or reused), for the ties.
-    parents_at = jnp.where(apply_d, layout.parents + 2 * mid_ids[:, None] + jnp.arange(2), junk)
 
-    # Tets: a divide's first child takes the parent's row, the others are appended; grown
-    # tets (a, b, c, apex) are appended.
-    children = jnp.concatenate([parent, mid_ids])[jnp.asarray(_CHILDREN)[d]]  # [8, 4]
-    div_rows = jnp.concatenate([t[None], nt + jnp.arange(7, dtype=i32)])
-    grow_rows = jnp.concatenate([jnp.where(grown, nt + rank, -1), jnp.full(2, -1, i32)])
-    tet_rows = jnp.where(is_div, jnp.where(apply_d, div_rows, -1), grow_rows)
-    grow_tets = jnp.concatenate([jnp.concatenate([face6, (nv + rank)[:, None]], 1),
+def _new_vertex_ids(c: _Carry, e: _Entries, grows: _Grows, divide: _Divide):
+    """Per lane, the vertex it appends, or -1: a grown apex, or a divide's new midpoints (in
+    edge order): `i32[R]`."""
+    midpoints = jnp.where(divide.applied & divide.is_new, divide.midpoint_ids, -1)
+    apexes = jnp.where(grows.grown, c.num_vertices + grows.rank, -1)
+    return jnp.where(e.is_divide, midpoints, apexes)
+
+
+_WRITE_STAGES = []  # the `_*_writes` stages, in the order a step concatenates their writes
+
+
+def _writes(*shape):
+    """Declare a stage returning heap writes `(at, values)`, both `i32[*shape]` (`at` junk
+    where nothing is written): it is registered in `_WRITE_STAGES`, whose shapes give
+    `_NUM_WRITES`, and its result's shapes are checked when traced."""
+
+    def declare(stage):
+        @functools.wraps(stage)
+        def checked(*args):
+            at, values = stage(*args)
+            assert at.shape == values.shape == shape, (stage.__name__, at.shape, values.shape)
+            return at, values
+
+        checked.shape = shape
+        _WRITE_STAGES.append(checked)
+        return checked
+
+    return declare
+
+
+@_writes(_RUN, 3)
+def _vertex_writes(new_ids, points, layout: _Layout):
+    """The new vertices' positions: `[R, 3]`."""
+    at = jnp.where(new_ids[:, None] >= 0, layout.vertices + 3 * new_ids[:, None] + jnp.arange(3),
+                   layout.junk)
+    return at, _bits(points)
+
+
+@_writes(len(TET_EDGES), 2)
+def _parent_writes(divide: _Divide, layout: _Layout):
+    """A divide records each midpoint's parent edge (new or reused), for the ties: `[6, 2]`."""
+    at = jnp.where(divide.applied, layout.parents + 2 * divide.midpoint_ids[:, None]
+                   + jnp.arange(2), layout.junk)
+    return at, divide.edge_ends
+
+
+@_writes(_RUN, 8)
+def _table_writes(heap, new_ids, points, window, layout: _Layout, space: _Space):
+    """The new vertices' spatial-hash rows: `[R, 8]`."""
+    return _insert(heap, layout, points, jnp.maximum(new_ids, 0), new_ids >= 0, window, space)
+
+
+@_writes(8, 4)
+def _tet_writes(c: _Carry, e: _Entries, grows: _Grows, divide: _Divide, cut: _Cut, face,
+                layout: _Layout):
+    """Tets, `[8, 4]`: a divide's first child takes the parent's row, the other 7 are
+    appended; grown tets `(a, b, c, apex)` are appended (and the last 2 rows unused)."""
+    i32 = jnp.int32
+    nt = c.num_tets
+    local_points = jnp.concatenate([e.tet[0], divide.midpoint_ids])  # [10]: see `_MID`
+    children = local_points[jnp.asarray(_CHILDREN)[cut.diagonal]]
+    grow_rows = jnp.concatenate([jnp.where(grows.grown, nt + grows.rank, -1), jnp.full(2, -1, i32)])
+    rows = jnp.where(e.is_divide, jnp.where(divide.applied, divide.child_rows, -1), grow_rows)
+    grow_tets = jnp.concatenate([jnp.concatenate([face, (c.num_vertices + grows.rank)[:, None]], 1),
                                  jnp.zeros((2, 4), i32)])
-    tet_at = jnp.where(tet_rows[:, None] >= 0, layout.tets + 4 * tet_rows[:, None] + local4, junk)
-    tet_values = jnp.where(is_div, children, grow_tets)
+    at = jnp.where(rows[:, None] >= 0, layout.tets + 4 * rows[:, None] + jnp.arange(4, dtype=i32),
+                   layout.junk)
+    return at, jnp.where(e.is_divide, children, grow_tets)
 
-    # Face slots. A divide: each exposed parent face's 4 sub-faces are exposed, with the
-    # rule's labels on the divided face and the current label on the others (relabelled if
-    # their entry came earlier); every other slot is interior.
-    qpos4 = k_["qpos"][4 * t + local4]
-    rot4, label4 = _rot(info4), _label(info4)
-    relabelled = (qpos4 < p) & (k_["ops"][label4] == RELABEL)
-    current4 = jnp.where(relabelled, k_["labels"][label4, 0], label4)
-    sub_labels = jnp.where((local4 == k)[:, None], rules6[0][None, :], current4[:, None])
-    lookup = (d, local4[:, None], rot4[:, None], local4[None, :])
-    sc, ss = jnp.asarray(_SUB_CHILD)[lookup], jnp.asarray(_SUB_SLOT)[lookup]  # [4, 4]
-    sr = jnp.asarray(_SUB_ROT)[lookup]
-    at32 = jnp.where(exposed4[:, None], sc * 4 + ss, 32)
-    div_info = jnp.zeros(33, i32).at[at32].set(_pack(sub_labels, sr, True))
-    div_slots = jnp.concatenate([(div_rows[:, None] * 4 + local4).reshape(32), jnp.zeros(1, i32)])
-    div_ok = jnp.concatenate([jnp.full(32, True), jnp.zeros(1, bool)]) & apply_d
+
+@_writes(33)
+def _face_writes(c: _Carry, e: _Entries, grows: _Grows, divide: _Divide, layout: _Layout):
+    """Face slots, `[33]`. A divide: its 8 children's 32 slots, where each exposed parent
+    face's 4 sub-faces are exposed, with the rule's labels on the divided face and the current
+    label on the others (relabelled if their entry came earlier), and every other slot is
+    interior. A grow: the grown tet's 4 slots and the face it grew on, now interior (5 per
+    lane)."""
+    i32 = jnp.int32
+    local_faces = jnp.arange(4, dtype=i32)  # [4]: a tet's local face indices
+    tables = c.tables
+    info = e.info[0]
+    label = _label(info)
+    relabelled = (divide.queue_pos < e.position[0]) & (tables.ops[label] == RELABEL)
+    current = jnp.where(relabelled, tables.labels[label, 0], label)
+    divided_face = (local_faces == e.local[0])[:, None]
+    sub_labels = jnp.where(divided_face, e.rule[0][None, :], current[:, None])  # [4, 4]
+    child_slot = jnp.where(divide.exposed[:, None], divide.sub_child * 4 + divide.sub_slot, 32)
+    divide_info = jnp.zeros(33, i32).at[child_slot].set(_pack(sub_labels, divide.sub_rot, True))
+    divide_slots = jnp.concatenate([(divide.child_rows[:, None] * 4 + local_faces).reshape(32),
+                                    jnp.zeros(1, i32)])
+    divide_ok = jnp.concatenate([jnp.full(32, True), jnp.zeros(1, bool)]) & divide.applied
     # A grown tet's slots: (b, c, apex) Y, (c, a, apex) Z [local (a, apex, c), rotated by
     # 2], (a, b, apex) X, the base, interior; and the face it grew on becomes interior.
-    base_info = jnp.take_along_axis(info6, k6[:, None], 1)[:, 0] & ~_EXPOSED
-    grow_info = jnp.stack([_pack(rules6[:, 1], 0, True), _pack(rules6[:, 2], 2, True),
-                           _pack(rules6[:, 0], 0, True), jnp.zeros(_RUN, i32), base_info], 1)
-    grow_slots = jnp.concatenate([4 * (nt + rank)[:, None] + local4, s6[:, None]], 1)
-    pad3 = jnp.zeros(3, i32)
-    face_ok = jnp.where(is_div, div_ok, jnp.concatenate(
-        [jnp.broadcast_to(grown[:, None], (_RUN, 5)).reshape(-1), pad3 > 0]))
-    face_at = jnp.where(face_ok, layout.faces + jnp.where(
-        is_div, div_slots, jnp.concatenate([grow_slots.reshape(-1), pad3])), junk)
-    face_values = jnp.where(is_div, div_info, jnp.concatenate([grow_info.reshape(-1), pad3]))
+    rule = e.rule
+    grow_info = jnp.stack([_pack(rule[:, 1], 0, True), _pack(rule[:, 2], 2, True),
+                           _pack(rule[:, 0], 0, True), jnp.zeros(_RUN, i32),
+                           e.face_info & ~_EXPOSED], 1)  # [R, 5]
+    grow_slots = jnp.concatenate([4 * (c.num_tets + grows.rank)[:, None] + local_faces,
+                                  e.slot[:, None]], 1)  # [R, 5]
+    pad = jnp.zeros(33 - 5 * _RUN, i32)
+    ok = jnp.where(e.is_divide, divide_ok, jnp.concatenate(
+        [jnp.broadcast_to(grows.grown[:, None], (_RUN, 5)).reshape(-1), pad > 0]))
+    at = jnp.where(ok, layout.faces + jnp.where(
+        e.is_divide, divide_slots, jnp.concatenate([grow_slots.reshape(-1), pad])), layout.junk)
+    return at, jnp.where(e.is_divide, divide_info, jnp.concatenate([grow_info.reshape(-1), pad]))
 
-    # Enqueued: the divided face's sub-faces, then the other exposed faces' in queue order
-    # (those still waiting this iteration first, then those already re-enqueued); each grow
-    # its faces X, Y, Z.
-    key = jnp.where(qpos4 < p, qpos4 + num_faces, qpos4)
-    key = jnp.where(exposed4, key, _BIG).at[k].set(-1)
-    order = jnp.sum((key[None, :] < key[:, None])
-                    | ((key[None, :] == key[:, None]) & (local4[None, :] < local4[:, None])), 1)
-    div_items = jnp.zeros(18, i32).at[(order[:, None] * 4 + local4).reshape(16)].set(
-        (4 * div_rows[sc] + ss).reshape(16))
-    div_count = jnp.where(apply_d, 4 * num_exp, 0)
-    grow_items = (4 * (nt + rank)[:, None] + jnp.array([2, 0, 1], i32)).reshape(-1)
+
+@_writes(3 * _RUN, 2)
+def _item_writes(c: _Carry, e: _Entries, grows: _Grows, divide: _Divide, cap: Capacity,
+                 layout: _Layout):
+    """Enqueued items `(face slot, entry position)`, `[3R, 2]`: a divide's sub-faces of the
+    divided face, then of the other exposed faces in queue order (those still waiting this
+    iteration first, then those already re-enqueued); a grow's faces X, Y, Z per lane."""
+    i32 = jnp.int32
+    local_faces = jnp.arange(4, dtype=i32)  # [4]: a tet's local face indices
+    p, qpos = e.position[0], divide.queue_pos
+    key = jnp.where(qpos < p, qpos + cap.max_faces, qpos)
+    key = jnp.where(divide.exposed, key, _BIG).at[e.local[0]].set(-1)
+    earlier = (key[None, :] < key[:, None]) | (
+        (key[None, :] == key[:, None]) & (local_faces[None, :] < local_faces[:, None]))
+    order = jnp.sum(earlier, 1)  # [4]: per parent face, its rank in the enqueue order
+    divide_items = jnp.zeros(3 * _RUN, i32).at[(order[:, None] * 4 + local_faces).reshape(16)].set(
+        (4 * divide.child_rows[divide.sub_child] + divide.sub_slot).reshape(16))
+    rank = grows.rank
+    grow_items = (4 * (c.num_tets + rank)[:, None] + jnp.array([2, 0, 1], i32)).reshape(-1)
     grow_pos = (3 * rank[:, None] + jnp.arange(3)).reshape(-1)
-    grow_ok = jnp.broadcast_to(grown[:, None], (_RUN, 3)).reshape(-1)
-    item_pos = c["num_items"] + jnp.where(is_div, jnp.arange(18), grow_pos)
-    item_ok = jnp.where(is_div, jnp.arange(18) < div_count, grow_ok)
-    item_entry = jnp.where(is_div, p, jnp.repeat(p6, 3))
-    item_at = jnp.where(item_ok[:, None], layout.items + 2 * item_pos[:, None] + jnp.arange(2),
-                        junk)
-    item_values = jnp.stack([jnp.where(is_div, div_items, grow_items), item_entry], 1)
+    grow_ok = jnp.broadcast_to(grows.grown[:, None], (_RUN, 3)).reshape(-1)
+    item_lanes = jnp.arange(3 * _RUN)
+    item_pos = c.num_items + jnp.where(e.is_divide, item_lanes, grow_pos)
+    ok = jnp.where(e.is_divide, item_lanes < divide.num_enqueued, grow_ok)
+    entry = jnp.where(e.is_divide, p, jnp.repeat(e.position, 3))
+    at = jnp.where(ok[:, None], layout.items + 2 * item_pos[:, None] + jnp.arange(2), layout.junk)
+    return at, jnp.stack([jnp.where(e.is_divide, divide_items, grow_items), entry], 1)
 
-    # Outcomes (1 applied, 2 blocked) and the divide's mark on its tet.
-    decided = jnp.where(is_div, (lanes == 0) & (apply_d | blocked_d), grown | blocked_g)
-    outcome = jnp.where(is_div, jnp.where(apply_d, 1, 2), jnp.where(grown, 1, 2))
-    outcome_at = jnp.where(decided, layout.outcome + p6, junk)
-    outcome = this * 4 + outcome
-    divided_at = jnp.where(apply_d, layout.divided + t, junk)
 
-    at = jnp.concatenate([vertex_at.reshape(-1), parents_at.reshape(-1), table_at.reshape(-1),
-                          tet_at.reshape(-1), face_at, item_at.reshape(-1), outcome_at,
-                          divided_at[None]])
-    values = jnp.concatenate([_bits(points).reshape(-1), ends.reshape(-1),
-                              table_values.reshape(-1),
-                              tet_values.reshape(-1), face_values, item_values.reshape(-1),
-                              outcome, (this * (num_faces + 1) + p)[None]])
+@_writes(_RUN + 1)
+def _outcome_writes(c: _Carry, e: _Entries, grows: _Grows, divide: _Divide, cap: Capacity,
+                    layout: _Layout):
+    """Each decided lane's outcome (1 applied, 2 blocked), then an applied divide's mark on
+    its tet: `[R + 1]`."""
+    stamp = c.tables.stamp
+    lanes = jnp.arange(_RUN)
+    decided = jnp.where(e.is_divide, (lanes == 0) & (divide.applied | divide.blocked),
+                        grows.grown | grows.blocked)
+    outcome = jnp.where(e.is_divide, jnp.where(divide.applied, 1, 2), jnp.where(grows.grown, 1, 2))
+    at = jnp.concatenate([jnp.where(decided, layout.outcome + e.position, layout.junk),
+                          jnp.where(divide.applied, layout.divided + e.row[0], layout.junk)[None]])
+    values = jnp.concatenate([stamp * 4 + outcome,
+                              (stamp * (cap.max_faces + 1) + e.position[0])[None]])
+    return at, values
 
-    added_tets = jnp.where(is_div, 7 * apply_d, num_grown)
-    i_next = c["i"] + jnp.where(is_div, 1, run)
+
+_NUM_WRITES = sum(math.prod(stage.shape) for stage in _WRITE_STAGES)  # per step
+
+
+def _concatenate(writes):
+    """The write stages' `(at, values)` pairs as one flat pair `i32[_NUM_WRITES]`, in order."""
+    at = jnp.concatenate([at.reshape(-1) for at, _ in writes])
+    values = jnp.concatenate([values.reshape(-1) for _, values in writes])
+    assert at.shape == (_NUM_WRITES,), "every write stage, once each"
+    return at, values
+
+
+def _step(c: _Carry, cap: Capacity, space: _Space, layout: _Layout, min_edge) -> _Carry:
+    """Write the previous step's changes, then decide the next divide entry's, or the next
+    run of up to `_RUN` grow entries' (a no-op once the iteration's loop is done)."""
+    c = _apply(c)
+    e = _read_entries(c, cap, layout)
+    face, apex = _grow_geometry(e)
+    cut = _divide_geometry(e)
+    points = jnp.where(e.is_divide, cut.midpoints, apex)  # [R, 3]: a divide's lanes are edges
+    found, window = _lookup(c.heap, layout, points, space)
+    grows = _grow_outcomes(c, e, apex, found, cap, space)
+    divide = _divide_outcome(c, e, cut, found, cap, layout, min_edge)
+    new_ids = _new_vertex_ids(c, e, grows, divide)
+    pending = _concatenate([
+        _vertex_writes(new_ids, points, layout),
+        _parent_writes(divide, layout),
+        _table_writes(c.heap, new_ids, points, window, layout, space),
+        _tet_writes(c, e, grows, divide, cut, face, layout),
+        _face_writes(c, e, grows, divide, layout),
+        _item_writes(c, e, grows, divide, cap, layout),
+        _outcome_writes(c, e, grows, divide, cap, layout),
+    ])
+
+    added_tets = jnp.where(e.is_divide, 7 * divide.applied, grows.count)
+    cursor = c.cursor + jnp.where(e.is_divide, 1, e.run)
     # Fewer than 7 free tets: no divide can apply, go straight to the next grow.
-    i_next = jnp.where(num_tets - nt - added_tets < 7, k_["next_grow"][i_next], i_next)
-    return dict(
-        c,
-        pending=(at, values),
-        i=jnp.where(active, i_next, c["i"]),
-        num_tets=nt + added_tets,
-        num_vertices=nv + jnp.where(is_div, num_new * apply_d, num_grown),
-        num_exposed=ne + jnp.where(is_div, 3 * num_exp * apply_d, 2 * num_grown),
-        num_items=c["num_items"] + jnp.where(is_div, div_count, 3 * num_grown),
+    cursor = jnp.where(cap.max_tets - c.num_tets - added_tets < 7, c.tables.next_grow[cursor],
+                       cursor)
+    return c._replace(
+        pending=pending,
+        cursor=jnp.where(e.active, cursor, c.cursor),
+        num_tets=c.num_tets + added_tets,
+        num_vertices=c.num_vertices + jnp.where(e.is_divide, divide.num_new * divide.applied,
+                                                grows.count),
+        num_exposed=c.num_exposed + jnp.where(e.is_divide, 3 * divide.num_exposed * divide.applied,
+                                              2 * grows.count),
+        num_items=c.num_items + jnp.where(e.is_divide, divide.num_enqueued, 3 * grows.count),
     )
 
 
-def _more(c, cap: Capacity):
-    return (c["i"] < c["const"]["num_struct"]) & (c["num_tets"] < cap.max_tets)
-
-
-def _full_iteration(state, ops, labels, cap: Capacity, space: _Space, min_edge):
-    """Process the queue as it stood at the start of the iteration, front to back."""
-    layout = _Layout(cap, space)
-    num_faces, num_tets = cap.max_faces, cap.max_tets
-    num_slots = 4 * num_tets
+def _tables(state: _State, label, op, ops, labels, cap: Capacity) -> _Tables:
+    """The iteration's list of grow and divide entries and its other constants, given each
+    queue position's current label and op (`i32[F]`, op -1 past the queue)."""
     i32 = jnp.int32
+    num_faces = cap.max_faces
     pos = jnp.arange(num_faces, dtype=i32)
     in_queue = pos < state.num_queue
-    heap = _relabelled(state)
-    slot_p = state.queue
-    label_p = _label(heap[layout.faces + slot_p])
-    op_p = jnp.where(in_queue, ops[label_p], -1)
-    row_p = slot_p // 4
-    stamp = state.iteration + 1
+    is_listed = in_queue & (op > RELABEL)
+    num_listed = jnp.sum(is_listed, dtype=i32)
+    listed = jnp.full(num_faces, num_faces - 1, i32).at[
+        jnp.where(is_listed, jnp.cumsum(is_listed) - 1, num_faces)].set(pos, mode="drop")
+    listed_grow = (pos < num_listed) & (op[listed] == GROW)
+    next_grow = jax.lax.cummin(jnp.where(listed_grow, pos, num_listed), reverse=True)
+    return _Tables(
+        listed=listed, entry=jnp.stack([state.queue, label, op], 1), num_listed=num_listed,
+        next_grow=jnp.concatenate([next_grow, num_listed[None]]),
+        qpos=state.qpos.at[jnp.where(in_queue, state.queue, 4 * cap.max_tets)].set(
+            pos, mode="drop"),
+        ops=ops, labels=labels, stamp=state.iteration + 1)
 
-    # Grow and divide entries in queue order, for the sequential loop; for each place in
-    # that list the next grow's.
-    is_struct = in_queue & (op_p > RELABEL)
-    num_struct = jnp.sum(is_struct, dtype=i32)
-    struct_pos = jnp.full(num_faces, num_faces - 1, i32).at[
-        jnp.where(is_struct, jnp.cumsum(is_struct) - 1, num_faces)].set(pos, mode="drop")
-    listed_grow = (pos < num_struct) & (op_p[struct_pos] == GROW)
-    next_grow = jax.lax.cummin(jnp.where(listed_grow, pos, num_struct), reverse=True)
-    next_grow = jnp.concatenate([next_grow, num_struct[None]])
-    qpos = state.qpos.at[jnp.where(in_queue, slot_p, num_slots)].set(pos, mode="drop")
 
-    carry = dict(
-        # The iteration's constants travel in the carry: a custom_vmap may not close over
-        # batched values.
-        const=dict(struct_pos=struct_pos, entry=jnp.stack([slot_p, label_p, op_p], 1),
-                   num_struct=num_struct, next_grow=next_grow, qpos=qpos, ops=ops,
-                   labels=labels, stamp=stamp),
-        i=jnp.where(num_tets - state.num_tets < 7, next_grow[0], 0),
+def _sequential(state: _State, heap, tables: _Tables, cap: Capacity, space: _Space,
+                layout: _Layout, min_edge) -> _Carry:
+    """Decide and write the list's entries in order, one `_step` each; returns the final
+    carry with every write applied."""
+    step = lambda c: _step(c, cap, space, layout, min_edge)
+    carry = _Carry(
+        tables=tables,
+        cursor=jnp.where(cap.max_tets - state.num_tets < 7, tables.next_grow[0], 0),
         heap=heap, num_tets=state.num_tets, num_vertices=state.num_vertices,
-        num_exposed=state.num_exposed, num_items=i32(0), pending=_no_writes(layout),
-    )
-    c = _masked_while(lambda c: _more(c, cap),
-                      lambda c: _step(c, cap, space, layout, min_edge), carry)
-    heap = _apply(c)["heap"]
+        num_exposed=state.num_exposed, num_items=jnp.int32(0), pending=_no_writes(layout))
+    return _apply(_masked_while(lambda c: _more(c, cap), step, carry))
 
-    # Every entry whose face survived the iteration and was not consumed passes through:
-    # relabelled, or unchanged (skipped or blocked); a consumed entry gives its new faces.
-    marks = heap[layout.divided + row_p]
+
+def _requeue(state: _State, tables: _Tables, c: _Carry, label, op, cap: Capacity,
+             layout: _Layout) -> _State:
+    """The state after the loop ended in `c`: the next queue, assembled with prefix sums, and the
+    relabels to write.
+
+    Every entry whose face survived the iteration and was not consumed passes through:
+    relabelled, or unchanged (skipped or blocked); a consumed entry gives its new faces.
+    """
+    i32 = jnp.int32
+    num_faces = cap.max_faces
+    heap, stamp = c.heap, tables.stamp
+    pos = jnp.arange(num_faces, dtype=i32)
+    in_queue = pos < state.num_queue
+    slot = state.queue
+    marks = heap[layout.divided + slot // 4]
     divided_at = jnp.where(marks // (num_faces + 1) == stamp, marks % (num_faces + 1), _BIG)
     valid = in_queue & (divided_at >= pos)
     outcome = heap[layout.outcome:layout.outcome + num_faces]
     outcome = jnp.where(outcome // 4 == stamp, outcome % 4, 0)
     applied = outcome == 1
     passes = in_queue & (divided_at == _BIG) & ~applied
-    skipped = valid & is_struct & ~applied & (outcome != 2)
+    skipped = valid & (op > RELABEL) & ~applied & (outcome != 2)
     # (The relabels are written at the start of the next iteration, or by `_finalize`:
     # written now, XLA would copy the heap to read the items below first.)
-    info_p = heap[layout.faces + slot_p]
-    new_label = jnp.where(op_p == RELABEL, labels[label_p, 0], label_p)
-    relabel_at = jnp.where(passes, layout.faces + slot_p, layout.junk)
-    relabel_values = (info_p & ~0xFF) | new_label
+    info = heap[layout.faces + slot]
+    new_label = jnp.where(op == RELABEL, tables.labels[label, 0], label)
 
     items = heap[layout.items:layout.items + 2 * num_faces].reshape(num_faces, 2)
     item_slot, item_entry = items[:, 0], items[:, 1]
-    is_item = pos < c["num_items"]
+    is_item = pos < c.num_items
     per_entry = jnp.zeros(num_faces, i32).at[jnp.where(is_item, item_entry, num_faces)].add(
         1, mode="drop")
     before = _exclusive_cumsum(jnp.stack([passes.astype(i32), per_entry]))
     passes_before, items_before = before[0], before[1]
     queue = jnp.zeros(num_faces, i32)
     queue = queue.at[jnp.where(passes, passes_before + items_before, num_faces)].set(
-        slot_p, mode="drop")
+        slot, mode="drop")
     queue = queue.at[jnp.where(is_item, pos + passes_before[item_entry], num_faces)].set(
         item_slot, mode="drop")
     return state._replace(
-        heap=heap, num_vertices=c["num_vertices"], num_tets=c["num_tets"],
-        num_exposed=c["num_exposed"], qpos=qpos, queue=queue, relabel_at=relabel_at,
-        relabel_values=relabel_values,
-        num_queue=jnp.sum(passes, dtype=i32) + c["num_items"],
+        heap=heap, num_vertices=c.num_vertices, num_tets=c.num_tets,
+        num_exposed=c.num_exposed, qpos=tables.qpos, queue=queue,
+        relabel_at=jnp.where(passes, layout.faces + slot, layout.junk),
+        relabel_values=(info & ~0xFF) | new_label,
+        num_queue=jnp.sum(passes, dtype=i32) + c.num_items,
         overflowed=state.overflowed | jnp.any(skipped),
     )
+
+
+def _full_iteration(state, ops, labels, cap: Capacity, space: _Space, min_edge):
+    """Process the queue as it stood at the start of the iteration, front to back."""
+    layout = _layout(cap, space)
+    heap = _relabelled(state)
+    in_queue = jnp.arange(cap.max_faces, dtype=jnp.int32) < state.num_queue
+    label = _label(heap[layout.faces + state.queue])
+    op = jnp.where(in_queue, ops[label], -1)
+    tables = _tables(state, label, op, ops, labels, cap)
+    end = _sequential(state, heap, tables, cap, space, layout, min_edge)
+    return _requeue(state, tables, end, label, op, cap, layout)
 
 
 def _light_iteration(state, ops, labels, cap: Capacity, space: _Space):
     """The iteration of a body with no room for another tet: relabel entries relabel, the
     others are skipped in place, and the queue keeps its order."""
-    layout = _Layout(cap, space)
+    layout = _layout(cap, space)
     in_queue = jnp.arange(cap.max_faces) < state.num_queue
     heap = _relabelled(state)
     info = heap[layout.faces + state.queue]
@@ -790,7 +1043,7 @@ def _ties(parents, edges, edge_mask, cap: Capacity):
 def _finalize(state, cap: Capacity, space: _Space) -> Grown:
     """Derive edges, exposed faces and ties (jittable) and place the body on the ground."""
     i32 = jnp.int32
-    layout = _Layout(cap, space)
+    layout = _layout(cap, space)
     num_verts, num_tets, num_faces = cap.max_vertices, cap.max_tets, cap.max_faces
     heap = _relabelled(state)
     raw = _floats(heap[layout.vertices:layout.vertices + 3 * num_verts]).reshape(num_verts, 3)
