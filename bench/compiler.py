@@ -31,9 +31,10 @@ def _cases(frames: int):
     import jax.numpy as jnp
 
     from bench.morphologies import padded_batch
+    from softjax import gait as gaitlib
     from softjax import gradient, physics
     from softjax import mesh as meshlib
-    from softjax.coevo import gait_material, schemes
+    from softjax.coevo import gait_material
 
     cases = []
     for size in ("16x4x4", "8x2x2"):
@@ -60,7 +61,7 @@ def _cases(frames: int):
 
     mesh = gait_material.body("low")
     pairs = jnp.asarray(meshlib.gait_material_muscles(mesh), jnp.int32)
-    gait = schemes.best_guess_gait(mesh, pairs)
+    gait = gaitlib.peristaltic(mesh, pairs)
     mat = physics.Material.best_guess().as_array() * 0.999  # off the clip at s = 1
 
     def grad(g, m):

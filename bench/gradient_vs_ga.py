@@ -83,13 +83,13 @@ GROWTH_WINDOW = 50
 def _robot(resolution: str):
     import jax.numpy as jnp
 
+    from softjax import gait as gaitlib
     from softjax import mesh as meshlib
     from softjax import physics
-    from softjax.coevo import schemes
 
     mesh = meshlib.place_on_ground(meshlib.caterpillar(resolution))
     pairs = jnp.asarray(meshlib.gait_material_muscles(mesh))
-    gait = schemes.best_guess_gait(mesh, pairs)
+    gait = gaitlib.peristaltic(mesh, pairs)
     material = physics.Material.best_guess().as_array() * 0.999  # off the clip at s = 1
     return mesh, pairs, gait, material
 
@@ -239,14 +239,15 @@ def run_gradient(settings: Settings) -> dict:
     """`gradient.refine` from the best-guess gait and material for `budget_s` wall seconds."""
     import jax
 
+    from softjax import gait as gaitlib
     from softjax import gradient, physics
     from softjax import mesh as meshlib
-    from softjax.coevo import gait_material, schemes
+    from softjax.coevo import gait_material
 
     config = _config(settings, hybrid=False)
     mesh = gait_material.body(settings.resolution)
     pairs = jax.numpy.asarray(meshlib.gait_material_muscles(mesh), jax.numpy.int32)
-    gait = schemes.best_guess_gait(mesh, pairs)
+    gait = gaitlib.peristaltic(mesh, pairs)
     material = physics.Material.best_guess().as_array()
     bounds = gait_material._bounds(config)
 

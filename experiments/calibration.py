@@ -27,21 +27,25 @@ from softjax import physics
 from softjax.coevo import SCHEMES, developmental, gait_material, gait_muscle
 
 REPLAY_SUBSTEPS = (32, 64)
-SCHEME_NAMES = ("gait_muscle", "gait_material", "developmental")
+
+
+# The slow RESULTS test's run of each scheme, under a given SimConfig.
+SLOW_TEST_RUNS = {
+    "gait_muscle": lambda sim: gait_muscle.Config(population=16, generations_each=20,
+                                                  switch_every=10, steps=400, sim=sim),
+    "gait_material": lambda sim: gait_material.Config(population=12, generations=30,
+                                                      swap_every=10, steps=400, sim=sim),
+    "developmental": lambda sim: developmental.Config(population=8, generations=8,
+                                                      iterations=6, max_tets=64, steps=800,
+                                                      sim=sim),
+}
 
 
 def slow_test_config(name: str, sim: physics.SimConfig):
     """The slow RESULTS test's run of scheme `name`, under `sim`."""
-    if name == "gait_muscle":
-        return gait_muscle.Config(population=16, generations_each=20, switch_every=10,
-                                  steps=400, sim=sim)
-    if name == "gait_material":
-        return gait_material.Config(population=12, generations=30, swap_every=10, steps=400,
-                                    sim=sim)
-    if name == "developmental":
-        return developmental.Config(population=8, generations=8, iterations=6, max_tets=64,
-                                    steps=800, sim=sim)
-    raise ValueError(f"--scheme must be one of {SCHEME_NAMES}, got {name!r}")
+    if name not in SLOW_TEST_RUNS:
+        raise ValueError(f"--scheme must be one of {tuple(SLOW_TEST_RUNS)}, got {name!r}")
+    return SLOW_TEST_RUNS[name](sim)
 
 
 def parse_setting(text: str) -> tuple[int, float]:
@@ -63,7 +67,7 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool = 
     start = time.perf_counter()
     state, history = SCHEMES[name].run(jax.random.key(seed), config)
     wall = time.perf_counter() - start
-    robot = robots.best_robot(name, state, config)
+    robot = robots.best_robot(name, SCHEMES[name].best(state, config), config)
     row = {"scheme": name, "substeps": substeps, "muscle_force": force,
            "fail_on_inversion": fail_on_inversion, "wall_s": round(wall, 1),
            "best_gen0": float(history[0]["best"]),
@@ -88,7 +92,7 @@ def table_row(row: dict) -> str:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scheme", default="gait_material", choices=SCHEME_NAMES)
+    parser.add_argument("--scheme", default="gait_material", choices=tuple(SLOW_TEST_RUNS))
     parser.add_argument("--settings", nargs="+", type=parse_setting,
                         default=[(8, 2.5), (16, 1.0)])
     parser.add_argument("--fail-on-inversion", action="store_true")

@@ -9,8 +9,7 @@ scheme nodes and given their own top-level nodes, because they are shared or nam
 in the paper:
 
 * `sim.*`: the simulator settings (`physics.SimConfig`). Each is None unless set, and None
-  keeps the scheme's own value (its library `Config().sim`: the gait schemes run 16
-  substeps with 1 N muscles, developmental 8 substeps), so `sim.substeps=32` changes one
+  keeps the scheme's own value (its library `Config().sim`), so `sim.substeps=32` changes one
   setting of whichever scheme runs;
 * `mesh.resolution`, `mesh.switches`, `mesh.switch_every`: the caterpillar's resolution
   (gait-muscle's `resolution`, gait-material's `end_resolution`, `num_switches`,
@@ -41,22 +40,6 @@ from softjax.coevo.schedules import RESOLUTIONS
 
 Resolution = enum.Enum("Resolution", {name: name for name in RESOLUTIONS})
 """The caterpillar's mesh resolutions as an enum, so that Hydra rejects a misspelt one."""
-
-# Library fields that live in the `mesh` node instead of the scheme node.
-MESH_FIELDS = {
-    "gait_muscle": {"resolution": "resolution"},
-    "gait_material": {"resolution": "end_resolution", "switches": "num_switches",
-                      "switch_every": "resolution_every"},
-    "developmental": {},
-}
-
-# Fields that only set how long a run lasts: a checkpoint may be resumed with another value
-# (to extend a run) because no generation's computation reads them.
-RUN_LENGTH_FIELDS = {
-    "gait_muscle": ("generations_each",),
-    "gait_material": ("generations",),
-    "developmental": ("generations",),  # not with iteration_schedule="linear" (see below)
-}
 
 _SCALARS = (int, float, str, bool)
 
@@ -110,7 +93,7 @@ def scheme_sim(name: str, sim) -> physics.SimConfig:
 
 def _scheme_conf(name: str) -> type:
     library_cls = SCHEMES[name].Config
-    exclude = set(MESH_FIELDS[name].values()) | {"sim"}
+    exclude = set(SCHEMES[name].mesh_fields.values()) | {"sim"}
     camel = "".join(part.title() for part in name.split("_"))
     return _mirror(f"{camel}Conf", library_cls, exclude,
                    extra=[("name", str, dataclasses.field(default=name))])
@@ -303,17 +286,16 @@ def mesh_values(name: str, mesh) -> dict:
         ValueError: a mesh value given for a scheme that has no such setting.
     """
     out = {}
-    fields = MESH_FIELDS[name]
+    fields = SCHEMES[name].mesh_fields
     for key in ("resolution", "switches", "switch_every"):
         value = mesh[key] if isinstance(mesh, dict | DictConfig) else getattr(mesh, key)
         if value is None:
             continue
         value = value.name if isinstance(value, enum.Enum) else value
         if key not in fields:
-            what = "grown bodies have no mesh resolution" if name == "developmental" else \
-                "its resolution does not change during a run"
-            raise ValueError(f"mesh.{key}={value!r} does not apply to scheme={name} ({what}); "
-                             f"remove it")
+            has = ", ".join(f"mesh.{k}" for k in fields) or "no mesh.* setting"
+            raise ValueError(f"mesh.{key}={value!r} does not apply to scheme={name} (it has "
+                             f"{has}); remove it")
         out[fields[key]] = value
     return out
 
@@ -337,9 +319,9 @@ def library_config(cfg: DictConfig):
         config = entry.Config(**values)
     except ValueError as error:  # name the app's keys, not the library's fields
         message = str(error)
-        for app, lib in MESH_FIELDS[name].items():
+        for app, lib in SCHEMES[name].mesh_fields.items():
             message = re.sub(rf"\b{lib}\b", f"mesh.{app}", message)
-        if "resolution" in MESH_FIELDS[name]:
+        if "resolution" in SCHEMES[name].mesh_fields:
             message = message.replace("end resolution", "end resolution (mesh.resolution)")
         raise ValueError(message) from error
     _check_schedule_fits(name, config)
@@ -347,9 +329,10 @@ def library_config(cfg: DictConfig):
 
 
 def _check_schedule_fits(name: str, config) -> None:
-    if name != "gait_material":
+    """A run with a resolution schedule must outlast its last switch."""
+    schedule = getattr(config, "schedule", None)
+    if schedule is None:
         return
-    schedule = config.schedule
     if schedule.switch_generations and schedule.switch_generations[-1] >= config.generations:
         raise ValueError(
             f"scheme.generations={config.generations} ends before the last resolution switch "
@@ -377,7 +360,7 @@ def fingerprint(name: str, config, seed: int, abstract_state) -> dict:
 def fingerprint_differences(saved: dict, current: dict) -> list[str]:
     """Human-readable differences that make a checkpoint incompatible (empty: compatible).
 
-    Run-length fields (`RUN_LENGTH_FIELDS`) may differ, so a finished run can be extended,
+    Run-length fields (`Scheme.run_length_fields`) may differ, so a finished run can be extended,
     except developmental `generations` under the linear iteration schedule, which reads it.
     """
     diffs = []
@@ -385,7 +368,7 @@ def fingerprint_differences(saved: dict, current: dict) -> list[str]:
         return [f"scheme: checkpoint {saved.get('scheme')!r}, now {current['scheme']!r}"]
     if saved.get("seed") != current["seed"]:
         diffs.append(f"seed: checkpoint {saved.get('seed')}, now {current['seed']}")
-    free = set(RUN_LENGTH_FIELDS.get(current["scheme"], ()))
+    free = set(SCHEMES[current["scheme"]].run_length_fields)
     if current["config"].get("iteration_schedule") == "linear":
         free.discard("generations")
     old, new = _flat(saved.get("config", {})), _flat(current["config"])
@@ -416,7 +399,7 @@ def _app_key(name: str, library_key: str) -> str:
     """The app's key for a library config key (`sim.dt`, `mesh.resolution`, `scheme.x`)."""
     if library_key.startswith("sim."):
         return library_key
-    for app, lib in MESH_FIELDS[name].items():
+    for app, lib in SCHEMES[name].mesh_fields.items():
         if lib == library_key:
             return f"mesh.{app}"
     return f"scheme.{library_key}"

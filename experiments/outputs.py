@@ -28,17 +28,10 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from softjax import physics  # noqa: E402
+from softjax.coevo import SCHEMES  # noqa: E402
 
 # Columns that hold wall-clock time: they differ between two runs of the same seed.
 WALL_CLOCK_FIELDS = ("wall_seconds", "elapsed_seconds", "evals_per_second")
-
-# Populations of each scheme, as metric prefixes (the combined statistics have none).
-POPULATIONS = {
-    "gait_muscle": ("gait_", "attachment_"),
-    "gait_material": ("gait_", "material_"),
-    "developmental": ("",),
-}
-
 
 # -------------------------------------------------------------------- metrics rows
 def _scalar(value):
@@ -53,20 +46,20 @@ def _scalar(value):
     return value if math.isfinite(value) else None
 
 
-def metrics_row(name: str, metrics: dict, config, elapsed: float) -> dict:
+def metrics_row(entry, metrics: dict, config, elapsed: float) -> dict:
     """One generation's metrics as a flat row of scalars.
 
     Args:
-        name: the scheme.
+        entry: the scheme's `Scheme` (or its name in `SCHEMES`).
         metrics: the scheme's metrics of the generation (host or device arrays).
         config: the scheme's library Config.
         elapsed: wall seconds since this process started the run.
 
     Returns:
-        The scalar metrics, plus `resolution` (gait schemes), `best_material.<field>`
-        (gait-material), `num_tets_max`/`num_tets_mean` (developmental), `elapsed_seconds`
-        and `evals_per_second`.
+        The scalar metrics, what the scheme's `Scheme.record` adds (the mesh, the best
+        material, body sizes), `elapsed_seconds` and `evals_per_second`.
     """
+    entry = SCHEMES[entry] if isinstance(entry, str) else entry
     row = {}
     for key, value in metrics.items():
         array = np.asarray(value)
@@ -75,23 +68,10 @@ def metrics_row(name: str, metrics: dict, config, elapsed: float) -> dict:
     # The library's metrics index generations from 0; the app's records count them from 1:
     # row g is the g-th generation, and checkpoint g/ holds the state after it.
     row["generation"] = int(row["generation"]) + 1
-    if name == "gait_muscle":
-        row["resolution"] = config.resolution
-    elif name == "gait_material":
-        row["resolution"] = config.schedule.stages[int(row["stage"])]
-        for field, v in zip(physics.MATERIAL_BOUNDS, np.asarray(metrics["best_material"]),
-                            strict=True):
-            row[f"best_material.{field}"] = _scalar(v)
-    elif name == "developmental":
-        tets = np.asarray(metrics["num_tets"])
-        row["num_tets_max"] = int(tets.max())
-        row["num_tets_mean"] = float(tets.mean())
-    population = config.population
-    per_generation = population * (2 if name == "gait_material" else 1)
-    if name == "developmental" and config.trajectory != "final":
-        per_generation *= config.trajectory_stages
+    row.update({k: v if isinstance(v, str) else _scalar(v)
+                for k, v in entry.record(metrics, config).items()})
     wall = row.get("wall_seconds")
-    row["evals_per_second"] = per_generation / wall if wall else None
+    row["evals_per_second"] = entry.evaluations_per_generation(config) / wall if wall else None
     row["elapsed_seconds"] = float(elapsed)
     return row
 
@@ -236,7 +216,7 @@ def genome_text(best: dict) -> str:
     `best["generation"]` counts from 1 (the generation that produced it)."""
     head = (f"# {best['scheme']}: best of generation {best['generation']}, fitness "
             f"{_fmt(best['fitness'])} m")
-    if best["scheme"] == "developmental":
+    if "rules" in best:  # a grammar
         return f"{head}, {best['iterations']} growth iterations\n\n{best['rules']}\n"
     lines = [head + f", mesh {best['resolution']}"]
     if "material" in best:
@@ -277,53 +257,54 @@ def _column(rows, key):
     return np.array([np.nan if r.get(key) is None else r[key] for r in rows], float)
 
 
-def _switches(name: str, rows) -> tuple[list[int], str]:
-    """Generations where the schedule switched, and what switched."""
-    if name == "gait_material":
-        stage = _column(rows, "stage")
-        return [int(rows[i]["generation"]) for i in range(1, len(rows))
-                if stage[i] != stage[i - 1]], "resolution switch"
-    if name == "gait_muscle":
-        return [int(r["generation"]) for r in rows if r.get("switched")], "see-saw switch"
-    it = _column(rows, "iterations")
+def _switches(plots, rows) -> list[int]:
+    """Generations where the scheme's switch column changed (`Scheme.plots`); none when the
+    records lack the column."""
+    if not any(plots.switch_column in r for r in rows):
+        return []
+    column = _column(rows, plots.switch_column)
     return [int(rows[i]["generation"]) for i in range(1, len(rows))
-            if it[i] != it[i - 1]], "iterations change"
+            if column[i] != column[i - 1]]
 
 
-def plot_fitness(name: str, rows, path, title: str | None = None) -> None:
-    """Best and mean fitness per population per generation, schedule switches marked
-    (Fig. 9 and 11 for gait-material; Fig. 14 style, with the iterations, for
-    developmental)."""
+def plot_fitness(entry, rows, path, title: str | None = None) -> None:
+    """Best and mean fitness per population per generation, schedule switches marked, as the
+    scheme's `Scheme.plots` says (Fig. 9 and 11 for gait-material; Fig. 14 style, with the
+    iterations, for developmental). `entry` is the `Scheme` or its name in `SCHEMES`."""
+    entry = SCHEMES[entry] if isinstance(entry, str) else entry
+    plots = entry.plots
     g = _column(rows, "generation")
     fig, ax = plt.subplots(figsize=(8.5, 4), dpi=110)
     colours = ("tab:blue", "tab:orange", "tab:green")
     curves = [(prefix, _column(rows, f"{prefix}best"), _column(rows, f"{prefix}mean"))
-              for prefix in POPULATIONS[name]]
+              for prefix in entry.populations]
     scale, unit = length_unit(np.concatenate([c for _, b, m in curves for c in (b, m)]))
     for (prefix, best, mean), colour in zip(curves, colours, strict=False):
         label = prefix.rstrip("_") or "population"
         ax.plot(g, scale * best, color=colour, lw=1.8, label=f"{label} best")
         ax.plot(g, scale * mean, color=colour, lw=1, ls="--", label=f"{label} mean")
-    switches, what = _switches(name, rows)
-    for i, s in enumerate(switches):
-        ax.axvline(s - 0.5, color="tab:red", lw=0.8, alpha=0.7, label=what if i == 0 else None)
-    if name == "gait_material":
+    for i, s in enumerate(_switches(plots, rows)):
+        ax.axvline(s - 0.5, color="tab:red", lw=0.8, alpha=0.7,
+                   label=plots.switch_label if i == 0 else None)
+    if plots.annotate_column:
+        column = plots.annotate_column
         for i, r in enumerate(rows):
-            if i == 0 or r["resolution"] != rows[i - 1]["resolution"]:
-                ax.annotate(r["resolution"], (r["generation"], 1),
+            if i == 0 or r[column] != rows[i - 1][column]:
+                ax.annotate(str(r[column]), (r["generation"], 1),
                             xycoords=("data", "axes fraction"), xytext=(2, -12),
                             textcoords="offset points", fontsize=8, color="tab:red")
-    default_title = f"{name}: fitness per generation"
-    twin_axis = False  # the growth iterations' axis on the right
-    if name == "developmental":
-        iterations = _column(rows, "iterations")
-        if np.nanmin(iterations) != np.nanmax(iterations):  # a schedule: show it
+    default_title = f"{entry.name}: fitness per generation"
+    twin_axis = False  # the twin column's axis on the right
+    if plots.twin_column:
+        values = _column(rows, plots.twin_column)
+        what = plots.twin_label or plots.twin_column
+        if np.nanmin(values) != np.nanmax(values):  # a schedule: show it
             twin = ax.twinx()
-            twin.step(g, iterations, where="mid", color="grey", lw=0.8, alpha=0.6)
-            twin.set_ylabel("growth iterations", color="grey")
+            twin.step(g, values, where="mid", color="grey", lw=0.8, alpha=0.6)
+            twin.set_ylabel(what, color="grey")
             twin_axis = True
         else:
-            default_title += f" ({int(iterations[0])} growth iterations)"
+            default_title += f" ({values[0]:g} {what})"
     _generation_axis(ax)
     ax.set_ylabel(f"fitness ({unit})")
     ax.set_title(title or default_title)
@@ -385,3 +366,8 @@ def plot_curves(curves: dict, path, title: str, xlabel="generation", ylabel="bes
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+EXTRA_PLOTS = {"materials": plot_materials}
+"""The plots a scheme may name in `Scheme.plots.extra`, each `plot(rows, path)`, written to
+`<name>.png`."""

@@ -15,7 +15,6 @@ several generations side by side on one timeline.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from pathlib import Path
 
@@ -239,14 +238,6 @@ def export_settings(render_conf, horizon: int) -> tuple[int, int]:
     return steps, max(1, steps // max(render_conf.frames, 1))
 
 
-@dataclasses.dataclass(frozen=True)
-class Done:
-    """What `robots.best_robot` reads of a state: the generations done (developmental
-    growth depends on it)."""
-
-    generation: int
-
-
 def _fitness_text(x) -> str:
     from experiments import outputs
 
@@ -290,7 +281,7 @@ def write_viewers(name: str, config, robot, rollout, frame_steps, folder, *, tit
     clips = []
     for best in picks:
         g = int(best["generation"])
-        one = robots.best_robot(name, Done(g), config, best)
+        one = robots.best_robot(name, best, config)
         out, _ = robots.rollout(one, steps, record_every)
         steps_of = np.arange(len(out.frames)) * record_every
         clips.append(robot_clip(one, out, steps_of, label=f"generation {g}: "

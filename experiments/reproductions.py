@@ -233,14 +233,13 @@ def stage_fitness(genome, config, last: int):
     number of tets at each stage (the developmental scheme's evaluation at every stage)."""
     import jax
 
-    from experiments import robots
     from softjax import compiler, lsystem
     from softjax.coevo import developmental
 
     capacity = lsystem.Capacity(max_tets=config.max_tets, max_iterations=last)
     stages = lsystem.trajectory(np.asarray(genome, np.int32), last, capacity)
     meshes = jax.tree.map(lambda a: a[1:], stages.mesh)
-    score = robots.developmental_score(config)
+    score = developmental.score(config)
 
     @compiler.jit
     def evaluate(meshes):  # as the scheme's evaluation (developmental.simulate_grown)

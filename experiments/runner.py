@@ -390,7 +390,7 @@ def evolve(job: Job, resume: bool = False, prepared=None) -> dict:
         try:
             while int(state.generation) < total and not stop.requested:
                 state, m = job.entry.run_generation(state, job.config)
-                row = outputs.metrics_row(job.name, jax.device_get(m), job.config,
+                row = outputs.metrics_row(job.entry, jax.device_get(m), job.config,
                                           time.perf_counter() - began)
                 metrics.append(row)
                 bests.append(job.entry.best(state, job.config))
@@ -432,11 +432,11 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     run_dir = job.run_dir
     files = ["metrics.jsonl", "metrics.csv", "summary.json", "generations.jsonl"]
     if rows:
-        outputs.plot_fitness(job.name, rows, run_dir / "fitness.png")
+        outputs.plot_fitness(job.entry, rows, run_dir / "fitness.png")
         files.append("fitness.png")
-        if job.name == "gait_material":
-            outputs.plot_materials(rows, run_dir / "materials.png")
-            files.append("materials.png")
+        for plot in job.entry.plots.extra:
+            outputs.EXTRA_PLOTS[plot](rows, run_dir / f"{plot}.png")
+            files.append(f"{plot}.png")
     best = job.entry.best(state, job.config)
     best_dir = run_dir / "best"
     best_dir.mkdir(exist_ok=True)
@@ -522,7 +522,7 @@ def _warm_export(job: Job, state) -> None:
     from experiments import robots
 
     try:
-        robot = robots.best_robot(job.name, state, job.config)
+        robot = robots.best_robot(job.name, job.entry.best(state, job.config), job.config)
         robots.rollout(robot, *_export_settings(job, robot))
     except Exception as error:  # noqa: BLE001 -- only a head start; the export redoes it
         log.debug("export warm-up failed: %r", error)
@@ -537,7 +537,7 @@ def export_best(job: Job, state, best: dict, folder: Path) -> dict:
 
     settings = job.app.render
     began = time.perf_counter()
-    robot = robots.best_robot(job.name, state, job.config, best)
+    robot = robots.best_robot(job.name, best, job.config)
     steps, record_every = _export_settings(job, robot)
     rollout, replayed = robots.rollout(robot, steps, record_every)
     simulated = time.perf_counter()

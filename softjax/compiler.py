@@ -4,8 +4,8 @@ XLA's CPU backend hands small reductions (a dot product over the 3 coordinates o
 constraint's vertices, the einsum of the volume constraint's denominator) to its YNN
 library as separate calls. Inside the solver's colour loops there are 22 of them a substep,
 each on a few kilobytes, and their call overhead outweighs the arithmetic: the standard
-scene (16x4x4 cubes, 40 bodies) ran 1.3-1.4x faster with them off and gave the same
-positions to float rounding (measured 2026-12-16, 2-core Xeon, jax 0.10.2; BENCHMARKS.md). Writing
+scene runs faster with them off and gives the same positions to float rounding
+(BENCHMARKS.md, "Compiler options"). Writing
 the sums out by hand removes the calls too, but was slower than XLA's own reduction
 emitter: so the option it is.
 
@@ -13,8 +13,8 @@ emitter: so the option it is.
 nothing elsewhere. It decides at the first call, not at import, so importing softjax never
 starts a backend (`jax.distributed.initialize` must come first on a cluster).
 
-So that a plain `jax.jit` of user code gets the same speed (4x on the standard scene after
-the physics rewrite, BENCHMARKS.md "The path a user writes"), `import softjax` also adds
+So that a plain `jax.jit` of user code gets the same speed (BENCHMARKS.md, "The path a user
+writes"), `import softjax` also adds
 the option to `XLA_FLAGS` (`set_xla_flags`) when no JAX backend has started yet, which XLA
 reads when it starts one: for the whole process, so other CPU code in it runs without YNN
 fusions too. `SOFTJAX_XLA_FLAGS=0` leaves `XLA_FLAGS` alone; a backend started before
@@ -24,12 +24,13 @@ fusions too. `SOFTJAX_XLA_FLAGS=0` leaves `XLA_FLAGS` alone; a backend started b
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import threading
 
 import jax
 
-__all__ = ["CPU_OPTIONS", "options", "jit", "set_xla_flags"]
+__all__ = ["CPU_OPTIONS", "CompileCount", "count_compiles", "jit", "options", "set_xla_flags"]
 
 CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 """XLA debug options for the CPU backend: no YNN fusions (module docstring)."""
@@ -105,3 +106,41 @@ def jit(fun=None, **kwargs):
     if fun is None:
         return functools.partial(jit, **kwargs)
     return _LazyJit(fun, dict(kwargs))
+
+
+_BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"
+
+
+class CompileCount:
+    """How many XLA compilations `count_compiles` saw (`count`), and their seconds."""
+
+    def __init__(self):
+        self.count = 0
+        self.seconds = 0.0
+
+    def __repr__(self):
+        return f"CompileCount(count={self.count}, seconds={self.seconds:.2f})"
+
+
+@contextlib.contextmanager
+def count_compiles():
+    """Count the XLA compilations inside the block, from JAX's own monitoring events: every
+    backend compile of the process (a cache hit of a jitted function compiles nothing; a
+    persistent-cache hit does not count either).
+
+        with compiler.count_compiles() as compiled:
+            generation(state)
+        assert compiled.count == 0
+    """
+    counter = CompileCount()
+
+    def listen(event, duration, **_):
+        if event == _BACKEND_COMPILE:
+            counter.count += 1
+            counter.seconds += duration
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield counter
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)

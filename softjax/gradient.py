@@ -10,9 +10,8 @@ ascent. Three things make that practical:
   sigmoid-smoothed wave (edges about `wave_temperature` steps wide), which `refine` requires
   whenever it trains gaits. Bounded parameters are optimised as unbounded logits `z`,
   `value = lower + (upper - lower) * sigmoid(z)`, so every iterate stays inside the paper's
-  material ranges (`physics.MATERIAL_BOUNDS`) and the GA's gait bounds
-  (`coevo.schemes.gait_bounds` with `coevo.gait_material.Config`'s defaults) without
-  projection. Contact and friction need no relaxation: the ground projection and the
+  material ranges (`physics.MATERIAL_BOUNDS`) and the GA's gait bounds (`softjax.gait.bounds`)
+  without projection. Contact and friction need no relaxation: the ground projection and the
   positional Coulomb friction of `physics` are continuous in the positions (static and
   kinetic friction agree at the switch when `static_friction_scale = 1`), so the objective
   is piecewise smooth; the centroid distance uses a where-guarded norm with a zero
@@ -59,9 +58,9 @@ import optax
 from jaxtyping import Array, Float, Int
 
 from softjax import compiler, physics
+from softjax import gait as gaitlib
 from softjax.mesh.tetmesh import TetMesh
 
-GAIT_FIELDS = ("period", "phase", "duty")
 MATERIAL_FIELDS = tuple(physics.MATERIAL_BOUNDS)
 OBJECTIVES = ("distance", "forward_distance")
 WINDOW_MODES = ("last", "sum")
@@ -138,31 +137,12 @@ def material_to_logits(material, margin: float = 1e-3) -> Float[Array, "... 4"]:
     return _logit(_fraction(values, lower, upper, margin))
 
 
-def gait_bounds(num_muscles: int, period_min: float | None = None,
-                period_max: float | None = None, duty_min: float | None = None,
-                duty_max: float | None = None):
-    """The GA's per-locus gait bounds `(lower, upper)`, each `f32[num_muscles, 3]`.
-
-    Taken from `softjax.coevo`: `schemes.gait_bounds`, with the defaults of
-    `coevo.gait_material.Config` (period 20..200 steps, phase 0..period_max steps, duty
-    0.1..0.9) for any bound not given.
-    """
-    # imported here: coevo may in turn import this module to refine its elites
-    from softjax.coevo import gait_material, schemes
-
-    cfg = gait_material.Config
-    pick = lambda v, name: getattr(cfg, name) if v is None else v
-    return schemes.gait_bounds(num_muscles, pick(period_min, "period_min"),
-                               pick(period_max, "period_max"), pick(duty_min, "duty_min"),
-                               pick(duty_max, "duty_max"))
-
-
 def gait_from_logits(z: Float[Array, "... M 3"], lower, upper) -> Float[Array, "... M 3"]:
     """Gait `(period, phase, duty)` per muscle: `lower + (upper - lower) * sigmoid(z)`.
 
     Args:
         z: logits `f[..., M, 3]`.
-        lower, upper: bounds `f[M, 3]` (see `gait_bounds`).
+        lower, upper: bounds `f[M, 3]` (`softjax.gait.bounds`).
     """
     z = jnp.asarray(z)
     lower, upper = jnp.asarray(lower, z.dtype), jnp.asarray(upper, z.dtype)
@@ -210,12 +190,6 @@ def _safe_norm(v):
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
-def _muscles(pairs, gaits):
-    """Population muscles: pairs `i[B, M, 2]`, gaits `f[B, M, 3]`; equal ends = inactive."""
-    return physics.Muscles(pairs=pairs, period=gaits[..., 0], phase=gaits[..., 1],
-                           duty=gaits[..., 2], active=pairs[..., 0] != pairs[..., 1])
-
-
 def _population_distance(gaits, materials, mesh, pairs, num_steps, config, checkpoint_every,
                          window, window_mode, objective, initial_velocity=None):
     """Per-body objective `f[B]` and failure flags `bool[B]`, differentiable (see module).
@@ -225,7 +199,7 @@ def _population_distance(gaits, materials, mesh, pairs, num_steps, config, check
     num_bodies = materials.shape[0]
 
     def build(gaits, materials):
-        muscles = None if gaits is None else _muscles(pairs, gaits)
+        muscles = None if gaits is None else gaitlib.to_muscles(pairs, gaits)
         return physics.init(mesh, physics.Material.from_array(materials), muscles, None,
                             config, initial_velocity, num_bodies=num_bodies)
 
@@ -504,7 +478,7 @@ def refine_elites(
             An elite that does not train a kind keeps it exactly, so a batch of gait elites
             (with a fixed material) and material elites (with a fixed gait) is refined in
             one rollout and one compilation, as if each had been refined alone.
-        bounds: `(lower, upper)` gait bounds `f[M, 3]`; default `gait_bounds(M)`.
+        bounds: `(lower, upper)` gait bounds `f[M, 3]`; default `softjax.gait.bounds(M)`.
         objective: "distance" (the gait-material fitness) or "forward_distance".
         margin: see `material_to_logits`.
 
@@ -535,7 +509,7 @@ def refine_elites(
     elif pairs.shape[0] != gaits.shape[0]:
         raise ValueError(f"muscles_pairs has {pairs.shape[0]} rows of muscles, expected "
                          f"{gaits.shape[0]} elites")
-    lower, upper = gait_bounds(gaits.shape[1]) if bounds is None else bounds
+    lower, upper = gaitlib.bounds(gaits.shape[1]) if bounds is None else bounds
     lower, upper = jnp.asarray(lower, dtype), jnp.asarray(upper, dtype)
     if lower.shape != gaits.shape[1:] or upper.shape != gaits.shape[1:]:
         raise ValueError(f"bounds must be two arrays of shape {gaits.shape[1:]}, got "
@@ -600,11 +574,9 @@ def refine(
 
 
 __all__ = [
-    "GAIT_FIELDS",
     "MATERIAL_FIELDS",
     "SMOOTH_CONFIG",
     "distance",
-    "gait_bounds",
     "gait_from_logits",
     "gait_to_logits",
     "material_from_logits",

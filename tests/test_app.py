@@ -10,7 +10,6 @@ run of each scheme compiles.
 import dataclasses
 import hashlib
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -25,6 +24,7 @@ import pytest
 import trimesh
 import yaml
 from hydra import compose, initialize_config_module
+from omegaconf import OmegaConf
 from PIL import Image
 
 from experiments import config as app_config
@@ -35,14 +35,6 @@ from softjax.coevo import SCHEMES
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEME_NAMES = sorted(SCHEMES)
-
-
-@pytest.fixture(scope="session")
-def compile_cache(tmp_path_factory):
-    """One JAX compilation cache for the session's subprocesses (tests/test_notebook.py
-    uses the same folder). SOFTJAX_TEST_JAX_CACHE keeps one between sessions instead."""
-    kept = os.environ.get("SOFTJAX_TEST_JAX_CACHE")
-    return Path(kept) if kept else tmp_path_factory.getbasetemp() / "jax_cache"
 
 
 def app_command(*overrides, cache):
@@ -89,15 +81,9 @@ def smoke_run(tmp_path_factory, compile_cache):
             proc.kill()
 
 
-def expected_generations(name, scheme_cfg):
-    # docs/design.md: gait-muscle runs generations_each of each of its two populations.
-    return 2 * scheme_cfg["generations_each"] if name == "gait_muscle" else \
-        scheme_cfg["generations"]
-
-
-def per_generation_evaluations(name, scheme_cfg):
-    # Gait-material evaluates both populations every generation; the others one population.
-    return scheme_cfg["population"] * (2 if name == "gait_material" else 1)
+def library_of(folder):
+    """The registry entry and library Config of a finished run's folder."""
+    return app_config.library_config(OmegaConf.load(folder / "config.yaml"))
 
 
 def _strip_wall_clock(rows):
@@ -111,8 +97,10 @@ def test_smoke_run_writes_every_output(smoke_run, name):
     resolved = yaml.safe_load((folder / "config.yaml").read_text())
     assert (folder / ".hydra" / "config.yaml").exists()
     assert resolved["scheme"]["name"] == name and resolved["preset"]["name"] == "smoke"
-    scheme_cfg = resolved["scheme"]
-    total = expected_generations(name, scheme_cfg)
+    entry, library = library_of(folder)
+    total = entry.num_generations(library)
+    best = json.loads((folder / "best" / "best.json").read_text())
+    grown = "rules" in best  # a grammar's body, not the caterpillar
 
     # Metrics: one row per generation, in both files, with the promised columns.
     rows = outputs.read_rows(folder / "metrics.jsonl")
@@ -121,13 +109,13 @@ def test_smoke_run_writes_every_output(smoke_run, name):
         csv_rows = list(__import__("csv").DictReader(f))
     assert len(csv_rows) == total
     assert [float(r["best"]) for r in csv_rows] == pytest.approx([r["best"] for r in rows])
-    for prefix in outputs.POPULATIONS[name]:
+    for prefix in entry.populations:
         for stat in ("best", "mean", "median"):
             assert f"{prefix}{stat}" in rows[0]
     assert {"evaluations", "wall_seconds", "evals_per_second"} <= set(rows[0])
     assert any("diversity" in k for k in rows[0])
-    assert ("iterations" if name == "developmental" else "resolution") in rows[0]
-    step = per_generation_evaluations(name, scheme_cfg)
+    assert entry.plots.switch_column in rows[0]
+    step = entry.evaluations_per_generation(library)
     assert [r["evaluations"] for r in rows] == [step * (g + 1) for g in range(total)]
     assert all(r["best"] is not None and r["best"] >= r["mean"] for r in rows)
 
@@ -145,14 +133,14 @@ def test_smoke_run_writes_every_output(smoke_run, name):
     # after a step), and their small tets amplify it about tenfold every 15 steps at 16
     # substeps (measured 2026-12-17; docs/physics.md), so a 250-step replay scores a
     # different distance; it must still be a real one.
-    if name == "developmental":
+    if grown:
         assert np.isfinite(summary["replayed_fitness"]) and summary["replayed_fitness"] > 0
     else:
         assert summary["replayed_fitness"] == pytest.approx(summary["best_fitness_last_generation"],
                                                             rel=1e-3, abs=1e-5)
 
     # Plots: valid PNGs.
-    pngs = ["fitness.png"] + (["materials.png"] if name == "gait_material" else [])
+    pngs = ["fitness.png"] + [f"{plot}.png" for plot in entry.plots.extra]
     for png in pngs:
         with Image.open(folder / png) as img:
             assert img.format == "PNG" and img.size[0] > 300
@@ -160,21 +148,20 @@ def test_smoke_run_writes_every_output(smoke_run, name):
         assert (folder / f).exists(), f
 
     # The genome as text.
-    best = json.loads((folder / "best" / "best.json").read_text())
     text = (folder / "best" / "genome.txt").read_text()
-    if name == "developmental":
+    if grown:
         # The whole file parses: its header is a comment.
         np.testing.assert_array_equal(lsystem.parse(text), np.asarray(best["genome"]))
     else:
-        muscles = 10 if name == "gait_muscle" else 8
-        assert len([ln for ln in text.splitlines() if ln.strip()[:1].isdigit()]) == muscles
+        rows_of_muscles = [ln for ln in text.splitlines() if ln.strip()[:1].isdigit()]
+        assert len(rows_of_muscles) == len(best["gait"]) > 0
 
     # STL: closed and of positive volume, in millimetres (the header says so); for the
     # caterpillar, the volume of its tets (m^3 x 1e9).
     stl = trimesh.load(folder / "best" / "body.stl", force="mesh")
     assert stl.is_watertight and stl.volume > 0
     assert meshlib.io.stl_unit(folder / "best" / "body.stl") == "mm"
-    if name != "developmental":
+    if not grown:
         body = meshlib.caterpillar("low")
         volume = float(physics.volume(body))
         assert stl.volume == pytest.approx(1e9 * volume, rel=1e-4)
@@ -378,9 +365,9 @@ def test_default_is_developmental_quick_and_every_library_field_is_a_key():
                                                                        "quick", "none")
     for name, entry in SCHEMES.items():
         cfg = _compose(f"scheme={name}")
-        keys = set(cfg.scheme) | {f"mesh.{k}" for k in app_config.MESH_FIELDS[name]} | {"sim"}
+        keys = set(cfg.scheme) | {f"mesh.{k}" for k in SCHEMES[name].mesh_fields} | {"sim"}
         for field in dataclasses.fields(entry.Config):
-            mesh_key = [k for k, v in app_config.MESH_FIELDS[name].items() if v == field.name]
+            mesh_key = [k for k, v in SCHEMES[name].mesh_fields.items() if v == field.name]
             assert field.name in keys or f"mesh.{mesh_key[0]}" in keys, (name, field.name)
         assert set(cfg.sim) == {f.name for f in dataclasses.fields(physics.SimConfig)}
 
@@ -510,7 +497,7 @@ def test_calibration_settings_and_configs_are_checked():
         with pytest.raises(Exception, match="substeps:muscle_force"):
             calibration.parse_setting(bad)
     sim = physics.SimConfig(substeps=32)
-    for name in calibration.SCHEME_NAMES:
+    for name in calibration.SLOW_TEST_RUNS:
         config = calibration.slow_test_config(name, sim)
         assert isinstance(config, SCHEMES[name].Config) and config.sim == sim
     with pytest.raises(ValueError, match="nope"):

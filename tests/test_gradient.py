@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from softjax import gait as gaitlib
 from softjax import gradient, physics
 from softjax.mesh import box
 
@@ -79,7 +80,7 @@ def test_logits_keep_every_value_inside_its_bounds_and_invert():
     np.testing.assert_allclose(physics.Material.as_array(gradient.material_from_logits(z)),
                                guess.as_array(), atol=1e-3)
 
-    lower, upper = gradient.gait_bounds(2)  # the GA's bounds
+    lower, upper = gaitlib.bounds(2)  # the GA's bounds
     np.testing.assert_allclose(lower[0], [20.0, 0.0, 0.1])
     np.testing.assert_allclose(upper[0], [200.0, 200.0, 0.9])
     gait = gradient.gait_from_logits(jnp.array([[-40.0, 0.0, 40.0], [1.0, -1.0, 0.5]]),
@@ -126,7 +127,7 @@ def test_gradients_match_central_finite_differences_for_every_parameter():
         e = np.zeros_like(GAIT)
         e[i, j] = eps
         fd = (simulated(GAIT + e, MATERIAL) - simulated(GAIT - e, MATERIAL)) / (2 * eps)
-        name = gradient.GAIT_FIELDS[j]
+        name = gaitlib.FIELDS[j]
         assert abs(fd) > 1e-7, f"{name} of muscle {i} does not matter"
         assert g_gait[i, j] == pytest.approx(fd, rel=0.05), f"{name} of muscle {i}"
     for k, name in enumerate(gradient.MATERIAL_FIELDS):
@@ -248,7 +249,7 @@ def test_refine_elites_ascends_and_treats_each_elite_independently():
     # the best iterate is returned and it beats the start by a clear margin
     np.testing.assert_allclose(history["best"], d.max(axis=1))
     assert np.all(d.max(axis=1) > 1.2 * d[:, 0])
-    lower, upper = gradient.gait_bounds(2)
+    lower, upper = gaitlib.bounds(2)
     assert np.all((new_gaits >= lower) & (new_gaits <= upper))
     best = np.asarray(history["best_step"])
     for b in range(2):

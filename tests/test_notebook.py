@@ -5,7 +5,6 @@ Its wall time (aimed at under three minutes on two idle cores) is measured and r
 the test's output, not asserted: the CI machine is shared and noisy.
 """
 
-import os
 import time
 from pathlib import Path
 
@@ -24,13 +23,12 @@ def _text(cell) -> str:
                    "stream")
 
 
-def test_quickstart_notebook_runs_at_smoke_size(monkeypatch, tmp_path, tmp_path_factory):
+def test_quickstart_notebook_runs_at_smoke_size(monkeypatch, tmp_path, compile_cache):
     monkeypatch.setenv("SOFTJAX_SMOKE", "1")
-    # The session's compilation cache, shared with tests/test_app.py's runs of the app: the
-    # notebook's smoke evolution compiles what the app's developmental smoke run compiles.
-    cache = os.environ.get("SOFTJAX_TEST_JAX_CACHE") or tmp_path_factory.getbasetemp() / \
-        "jax_cache"
-    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(cache))
+    # The session's compilation cache (tests/conftest.py), shared with tests/test_app.py's
+    # runs of the app: the notebook's smoke evolution compiles what the app's developmental
+    # smoke run compiles.
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(compile_cache))
     nb = nbformat.read(NOTEBOOK, as_version=4)
     assert "%pip install" in nb.cells[1].source and "find_spec" in nb.cells[1].source
     client = NotebookClient(nb, timeout=CELL_TIMEOUT_SECONDS, kernel_name="python3",

@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 
 from experiments import config as app_config
 from experiments import reproductions, runner, sweep
+from softjax.coevo import schemes
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,6 +115,18 @@ class _Config:
 
 class _CrashingScheme:
     """A scheme whose third generation raises."""
+
+    name = "toy"
+    populations = ("",)
+    plots = schemes.Plots(switch_column="stage", switch_label="stage change")
+
+    @staticmethod
+    def record(metrics, config):
+        return {}
+
+    @staticmethod
+    def evaluations_per_generation(config):
+        return config.population
 
     @staticmethod
     def init(key, config):

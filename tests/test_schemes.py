@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from softjax import compiler, physics
 from softjax import mesh as meshlib
-from softjax import physics
 from softjax.coevo import (
     SCHEMES,
     developmental,
@@ -145,10 +145,6 @@ TINY = {
                                           iterations_start=2, max_tets=64, steps=250,
                                           cycle_period=50),
 }
-MODULES = {"gait_muscle": gait_muscle, "gait_material": gait_material,
-           "developmental": developmental}
-
-
 def _host(tree):
     return jax.tree.map(np.asarray, jax.device_get(tree))
 
@@ -172,15 +168,16 @@ def runs():
 
     def get(name):
         if name not in cache:
-            entry, config, traces = SCHEMES[name], TINY[name], MODULES[name].TRACES
+            entry, config = SCHEMES[name], TINY[name]
             state = entry.init(jax.random.key(0), config)
             states, history, counts = [_host(state)], [], []
             for _ in range(GENERATIONS):
-                state, metrics = entry.run_generation(state, config)
+                with compiler.count_compiles() as compiled:
+                    state, metrics = entry.run_generation(state, config)
                 states.append(_host(state))
                 history.append(_host(_strip(metrics)))
-                counts.append(traces["count"])
-            cache[name] = {"states": states, "history": history, "traces": counts,
+                counts.append(compiled.count)
+            cache[name] = {"states": states, "history": history, "compiles": counts,
                            "state": state}
         return cache[name]
 
@@ -250,18 +247,18 @@ def test_smoke_run_improves_on_generation_zero(runs, gait_material_smoke, name):
 
 @pytest.mark.parametrize("name", SLOW_SCHEMES)
 def test_second_generation_does_not_recompile(runs, name):
-    counts = runs(name)["traces"]
+    counts = runs(name)["compiles"]  # XLA compilations during each generation
     if name == "gait_material":
         # Compiled once per mesh: for low at generation 0, for medlow at the switch (4).
-        assert counts[:4] == [counts[0]] * 4 and counts[4:] == [counts[0] + 1] * 2
+        assert counts[1:4] == [0] * 3 and counts[4] > 0 and counts[5] == 0, counts
     else:
-        assert counts == [counts[0]] * GENERATIONS
+        assert counts[1:] == [0] * (GENERATIONS - 1), counts
     # A config that differs only in dynamic fields reuses the compiled generation.
     entry, config = SCHEMES[name], TINY[name]
     changed = dataclasses.replace(config, **{n: 0.25 for n in config.DYNAMIC})
-    before = MODULES[name].TRACES["count"]
-    jax.block_until_ready(entry.make_generation(changed)(runs(name)["state"]))
-    assert MODULES[name].TRACES["count"] == before
+    with compiler.count_compiles() as compiled:
+        jax.block_until_ready(entry.make_generation(changed)(runs(name)["state"]))
+    assert compiled.count == 0
 
 
 # developmental's replay is 6 more generations of growth and rollouts (minutes on 2 cores):

@@ -25,6 +25,7 @@ SCRIPT = textwrap.dedent("""
     import json, sys, tempfile
     import jax, jax.numpy as jnp, numpy as np
     from softjax import mesh as meshlib, physics, sharding
+    from softjax import gait as gaitlib
     from softjax.coevo import SCHEMES, schemes
     from experiments.checkpoint import Checkpointer
 
@@ -33,8 +34,8 @@ SCRIPT = textwrap.dedent("""
     p = 5  # odd: two devices need one padded member
     key = jax.random.key(0)
     pairs = jax.random.randint(key, (p, 2, 2), 0, body.vertices.shape[0])
-    lower, upper = schemes.gait_bounds(2, 20.0, 120.0, 0.2, 0.8)
-    gaits = schemes.random_gaits(jax.random.key(1), p, lower, upper)
+    lower, upper = gaitlib.bounds(2, 20.0, 120.0, 0.2, 0.8)
+    gaits = gaitlib.uniform(jax.random.key(1), p, lower, upper)
     materials = jnp.tile(physics.Material.best_guess().as_array(), (p, 1))
     materials = materials.at[:, 2].set(jnp.linspace(0.2, 1.0, p))  # members differ
     run = jax.jit(lambda a, g, m: schemes.simulate_gaits(body, a, g, m, 60,

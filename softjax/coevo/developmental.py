@@ -47,10 +47,6 @@ from softjax.coevo import schedules, schemes
 ITERATION_SCHEDULES = ("fixed", "linear")
 TRAJECTORIES = ("final", "mean", "max")
 
-# Incremented each time the generation function is traced (tests count recompilations).
-TRACES = {"count": 0}
-
-
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Developmental settings; defaults are the paper's where it gives them.
@@ -79,10 +75,9 @@ class Config:
     diversity: bool = True
     diversity_tolerance: float = 0.1
     diversity_factor: float = 3.0
-    # A grown body with a tet turned inside out has failed (scores -inf): at 16 substeps the
-    # default quick run's best otherwise was such a body, rocking on its inverted tet 2.8 cm
-    # that vanished at 32 substeps; with the flag its best (1.77 cm) scores 1.88 cm at 64
-    # (seed 0, 2026-12-17; docs/physics.md, "Defaults").
+    # A grown body with a tet turned inside out has failed (scores -inf): otherwise evolution
+    # finds bodies that rock on an inverted tet, a motion finer steps do not reproduce
+    # (docs/physics.md, "Defaults").
     sim: physics.SimConfig = physics.SimConfig(fail_on_inversion=True)
 
     def __post_init__(self):
@@ -247,10 +242,9 @@ def simulate_grown(meshes, config: Config, num_steps: int | None = None,
     evaluation does: `physics.simulate_bodies` (one disjoint mesh, each body coloured in
     `jit` by the solver).
     Returns a `physics.Rollout` with a leading batch axis."""
-    cycle = physics.StiffnessCycle(period=float(config.cycle_period), low=config.cycle_low)
     return physics.simulate_bodies(meshes, physics.Material.best_guess(),
                                    config.steps if num_steps is None else num_steps,
-                                   stiffness_cycle=cycle, config=body_sim(config),
+                                   stiffness_cycle=stiffness_cycle(config), config=body_sim(config),
                                    record_every=record_every)
 
 
@@ -264,9 +258,7 @@ def _evaluate(genomes, iterations, cfg: Config):
     def grow_and_roll_out(genomes, iterations):
         grown = jax.vmap(lambda g, n: lsystem.grow(g, n, capacity))(genomes, iterations)
         r = simulate_grown(grown.mesh, cfg)
-        score = lambda c, f: fitnesslib.cycle_distance(c, cfg.cycle_period, cfg.fitness_filter,
-                                                       cfg.fitness_window, failed=f)
-        return grown, jax.vmap(score)(r.centroid, r.failed)
+        return grown, jax.vmap(score(cfg))(r.centroid, r.failed)
 
     # With several devices the genomes are split over them (softjax.sharding).
     grown, raw = sharding.map_population(grow_and_roll_out, flat_genomes, flat_iterations)
@@ -286,7 +278,6 @@ def _evaluate(genomes, iterations, cfg: Config):
 
 
 def _generation(state: State, params: dict, cfg: Config):
-    TRACES["count"] += 1
     g = state.generation
     iterations = iterations_at(g, cfg)
     fitness, info = _evaluate(state.genomes, iterations, cfg)
@@ -384,3 +375,49 @@ def best(state: State, config: Config) -> dict:
         "genome": genome.tolist(),
         "rules": lsystem.format(genome),
     }
+
+
+def stiffness_cycle(config: Config) -> physics.StiffnessCycle:
+    """The stiffness cycle grown bodies move by."""
+    return physics.StiffnessCycle(period=float(config.cycle_period), low=config.cycle_low)
+
+
+def score(config: Config):
+    """The scheme's fitness of one rollout, `score(centroid, failed=None)`."""
+    def one(centroid, failed=None):
+        return fitnesslib.cycle_distance(centroid, config.cycle_period, config.fitness_filter,
+                                         config.fitness_window, failed=failed)
+
+    return one
+
+
+def robot(best: dict, config: Config) -> schemes.Robot:
+    """A `best(state, config)` dict as the robot its fitness was scored as: the genome grown
+    for the iterations of its generation, uncoloured (the solver colours it in jit, as in
+    the evaluation, `simulate_grown`)."""
+    last = max(int(best["generation"]) - 1, 0)
+    grown = phenotype(np.asarray(best["genome"], np.int32), config, last)
+    return schemes.Robot(grown.mesh, physics.Material.best_guess(), None,
+                         stiffness_cycle(config), body_sim(config), config.steps, score(config))
+
+
+def evaluations_per_generation(config: Config) -> int:
+    """Every genome at each trajectory stage."""
+    return config.population * (1 if config.trajectory == "final" else config.trajectory_stages)
+
+
+def record(metrics: dict, config: Config) -> dict:
+    """The grown bodies' sizes, for the generation's record."""
+    tets = np.asarray(metrics["num_tets"])
+    return {"num_tets_max": int(tets.max()), "num_tets_mean": float(tets.mean())}
+
+
+SCHEME = schemes.Scheme(
+    name="developmental", Config=Config, init=init, make_generation=make_generation,
+    run_generation=run_generation, best=best, num_generations=num_generations, robot=robot,
+    evaluations_per_generation=evaluations_per_generation, record=record,
+    populations=("",),
+    # not with iteration_schedule="linear": the schedule spans the run (experiments.config)
+    run_length_fields=("generations",), mesh_fields={},
+    plots=schemes.Plots(switch_column="iterations", switch_label="iterations change",
+                        twin_column="iterations", twin_label="growth iterations"))

@@ -17,7 +17,7 @@ it by the mesh's shapes), so a run recompiles only at its switches.
 
 Choices the paper leaves open: as in `gait_muscle` (gait bounds, GA settings); the best-
 guess material is `physics.Material.best_guess()`, the best-guess gait
-`schemes.best_guess_gait`; the material genome is mutated with the same per-locus rate and
+`gait.peristaltic`; the material genome is mutated with the same per-locus rate and
 relative scale as the gaits and crossed over at two points of its 4 loci; 150 generations
 by default, enough for 4 switches every 30 generations to spend 30 on each mesh.
 
@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from softjax import compiler, gradient, physics
+from softjax import gait as gaitlib
 from softjax import mesh as meshlib
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
@@ -64,21 +65,12 @@ UNCOMPILED_FIELDS = ("generations", "end_resolution", "num_switches", "resolutio
 MATERIAL_LOWER = np.array([lo for lo, _ in physics.MATERIAL_BOUNDS.values()], np.float32)
 MATERIAL_UPPER = np.array([hi for _, hi in physics.MATERIAL_BOUNDS.values()], np.float32)
 
-SIM = physics.SimConfig(substeps=32, muscle_force=1.0)
-"""Gait-material's simulator settings: 32 substeps and 1 N muscles (as `gait_muscle.SIM`).
-A muscle pulls on single vertices, the lightest of which weigh about 1 g on the low
-caterpillar; at 16 substeps a 1 N muscle there makes the body launch itself along the
-ground, at 32 and more it does not (docs/physics.md, "Defaults"; BENCHMARKS.md, "Fidelity").
-"""
-
-# Incremented each time the generation function is traced (tests count recompilations).
-TRACES = {"count": 0}
-
+SIM = schemes.GAIT_SIM
+"""The simulator settings of the gait schemes (`schemes.GAIT_SIM`)."""
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Gait-Material settings; defaults are the paper's where it gives them. `sim` defaults to
-    `SIM` (16 substeps, 1 N muscles).
+    """Gait-Material settings; defaults are the paper's where it gives them; `sim` is `SIM`.
 
     Dynamic fields (`DYNAMIC`) are traced arguments of the compiled generation; changing
     them does not recompile.
@@ -101,10 +93,10 @@ class Config:
     end_resolution: str = "low"
     num_switches: int = 0
     resolution_every: int = 30
-    period_min: float = 20.0
-    period_max: float = 200.0
-    duty_min: float = 0.1
-    duty_max: float = 0.9
+    period_min: float = gaitlib.PERIOD_MIN
+    period_max: float = gaitlib.PERIOD_MAX
+    duty_min: float = gaitlib.DUTY_MIN
+    duty_max: float = gaitlib.DUTY_MAX
     mutation_rate: float = 0.1
     mutation_scale: float = 0.1
     boundary: str = "reflect"
@@ -155,12 +147,7 @@ class Config:
         schemes.check_range("mutation_scale", self.mutation_scale, 0.0, np.inf)
         if not 0 <= self.num_elites < self.population:
             raise ValueError(f"num_elites must be in [0, population), got {self.num_elites}")
-        if not 0 < self.period_min <= self.period_max:
-            raise ValueError(f"need 0 < period_min <= period_max, got {self.period_min}, "
-                             f"{self.period_max}")
-        if not 0 <= self.duty_min <= self.duty_max <= 1:
-            raise ValueError(f"need 0 <= duty_min <= duty_max <= 1, got {self.duty_min}, "
-                             f"{self.duty_max}")
+        gaitlib.check_bounds(self.period_min, self.period_max, self.duty_min, self.duty_max)
         self.schedule  # noqa: B018 -- validates end_resolution with num_switches
 
     @property
@@ -210,8 +197,8 @@ def body(resolution: str) -> meshlib.TetMesh:
 
 
 def _bounds(cfg: Config):
-    return schemes.gait_bounds(NUM_MUSCLES, cfg.period_min, cfg.period_max, cfg.duty_min,
-                               cfg.duty_max)
+    return gaitlib.bounds(NUM_MUSCLES, cfg.period_min, cfg.period_max, cfg.duty_min,
+                          cfg.duty_max)
 
 
 def num_generations(config: Config) -> int:
@@ -225,10 +212,10 @@ def init(key, config: Config) -> State:
     key_gait, key_material, key_run = jax.random.split(
         jax.random.wrap_key_data(schemes.key_data(key)), 3)
     lower, upper = _bounds(config)
-    gaits = schemes.random_gaits(key_gait, config.population, lower, upper)
-    materials = schemes.random_gaits(key_material, config.population,
+    gaits = gaitlib.uniform(key_gait, config.population, lower, upper)
+    materials = gaitlib.uniform(key_material, config.population,
                                      jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER))
-    ref_gait = schemes.best_guess_gait(mesh, pairs)
+    ref_gait = gaitlib.peristaltic(mesh, pairs)
     ref_material = physics.Material.best_guess().as_array()
     minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
     return State(
@@ -251,7 +238,6 @@ def init(key, config: Config) -> State:
 
 
 def _generation(state: State, mesh, params: dict, swap_every, cfg: Config):
-    TRACES["count"] += 1
     g = state.generation
     p = cfg.population
     # Every `swap_every` generations each population takes the other's current best.
@@ -458,8 +444,40 @@ def best(state: State, config: Config) -> dict:
         "generation": int(state.generation),
         "fitness": float(fit),
         "resolution": config.schedule.stages[int(state.stage)],
-        "gait": schemes.gait_table(gait),
+        "gait": gaitlib.to_table(gait),
         "material": dict(zip(physics.MATERIAL_BOUNDS, map(float, np.asarray(material)),
                              strict=True)),
         "muscles": np.asarray(state.pairs).tolist(),
     }
+
+
+def robot(best: dict, config: Config) -> schemes.Robot:
+    """A `best(state, config)` dict as the robot its fitness was scored as."""
+    return schemes.Robot(body(best["resolution"]), physics.Material(**best["material"]),
+                         gaitlib.to_muscles(best["muscles"], gaitlib.from_table(best["gait"])),
+                         None, config.sim, config.steps, getattr(fitnesslib, config.fitness))
+
+
+def evaluations_per_generation(config: Config) -> int:
+    """Both populations, each against the other's reference (the refinement not counted)."""
+    return 2 * config.population
+
+
+def record(metrics: dict, config: Config) -> dict:
+    """The mesh of the generation and its best material, for its record."""
+    row = {"resolution": config.schedule.stages[int(metrics["stage"])]}
+    for field, value in zip(physics.MATERIAL_BOUNDS, np.asarray(metrics["best_material"]),
+                            strict=True):
+        row[f"best_material.{field}"] = float(value)
+    return row
+
+
+SCHEME = schemes.Scheme(
+    name="gait_material", Config=Config, init=init, make_generation=make_generation,
+    run_generation=run_generation, best=best, num_generations=num_generations, robot=robot,
+    evaluations_per_generation=evaluations_per_generation, record=record,
+    populations=("gait_", "material_"), run_length_fields=("generations",),
+    mesh_fields={"resolution": "end_resolution", "switches": "num_switches",
+                 "switch_every": "resolution_every"},
+    plots=schemes.Plots(switch_column="stage", switch_label="resolution switch",
+                        annotate_column="resolution", extra=("materials",)))

@@ -12,7 +12,7 @@ Choices the paper leaves open (all config fields):
 
 * Gait bounds: period 20..200 steps (1/3 s .. 3.3 s), phase 0..200 steps (a delay of up
   to one longest period), duty 0.1..0.9 (a muscle always on or always off is no gait).
-* Initial reference gait: `schemes.best_guess_gait`, a tail-to-head peristaltic wave with
+* Initial reference gait: `gait.peristaltic`, a tail-to-head peristaltic wave with
   a 60-step period and duty 0.5, both sides in step. It is used only if the attachments
   evolve first (`first="attachments"`); otherwise the first reference gait is evolved.
 * Initial attachments population: random surface-vertex pairs ("random", the default, so
@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from softjax import compiler, physics
+from softjax import gait as gaitlib
 from softjax import mesh as meshlib
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
@@ -48,22 +49,12 @@ ATTACHMENT_MUTATIONS = ("neighbour", "surface")
 ATTACHMENT_INITS = ("random", "initial")
 FITNESSES = ("distance", "forward_distance")
 
-SIM = physics.SimConfig(substeps=32, muscle_force=1.0)
-"""Gait-muscle's simulator settings: 32 substeps and 1 N muscles (as `gait_material.SIM`).
-A muscle pulls on single vertices, the lightest of which weigh about 1 g on the low
-caterpillar; at 16 substeps a 1 N muscle there makes the body launch itself along the
-ground, at 32 and more it does not (docs/physics.md, "Defaults"; BENCHMARKS.md, "Fidelity").
-"""
-
-# Incremented each time the generation function is traced (tests count recompilations).
-TRACES = {"count": 0}
-
+SIM = schemes.GAIT_SIM
+"""The simulator settings of the gait schemes (`schemes.GAIT_SIM`)."""
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Gait-Muscle settings; defaults are the paper's where it gives them. `sim` defaults to
-    `SIM` (16 substeps, 1 N muscles), the setting whose evolved gaits hold at finer time
-    steps.
+    """Gait-Muscle settings; defaults are the paper's where it gives them; `sim` is `SIM`.
 
     Dynamic fields (`DYNAMIC`) are passed to the compiled generation as traced values, so
     changing them does not recompile; every other field is static.
@@ -79,10 +70,10 @@ class Config:
     first: str = "gait"
     steps: int = 8000
     resolution: str = "low"
-    period_min: float = 20.0
-    period_max: float = 200.0
-    duty_min: float = 0.1
-    duty_max: float = 0.9
+    period_min: float = gaitlib.PERIOD_MIN
+    period_max: float = gaitlib.PERIOD_MAX
+    duty_min: float = gaitlib.DUTY_MIN
+    duty_max: float = gaitlib.DUTY_MAX
     mutation_rate: float = 0.1
     mutation_scale: float = 0.1
     boundary: str = "reflect"
@@ -115,12 +106,7 @@ class Config:
         schemes.check_range("mutation_scale", self.mutation_scale, 0.0, np.inf)
         if not 0 <= self.num_elites < self.population:
             raise ValueError(f"num_elites must be in [0, population), got {self.num_elites}")
-        if not 0 < self.period_min <= self.period_max:
-            raise ValueError(f"need 0 < period_min <= period_max, got {self.period_min}, "
-                             f"{self.period_max}")
-        if not 0 <= self.duty_min <= self.duty_max <= 1:
-            raise ValueError(f"need 0 <= duty_min <= duty_max <= 1, got {self.duty_min}, "
-                             f"{self.duty_max}")
+        gaitlib.check_bounds(self.period_min, self.period_max, self.duty_min, self.duty_max)
 
 
 @jax.tree_util.register_dataclass
@@ -178,8 +164,8 @@ def body(resolution: str) -> Body:
 
 
 def _bounds(cfg: Config):
-    return schemes.gait_bounds(NUM_MUSCLES, cfg.period_min, cfg.period_max, cfg.duty_min,
-                               cfg.duty_max)
+    return gaitlib.bounds(NUM_MUSCLES, cfg.period_min, cfg.period_max, cfg.duty_min,
+                          cfg.duty_max)
 
 
 def num_generations(config: Config) -> int:
@@ -199,13 +185,13 @@ def init(key, config: Config) -> State:
     key_gait, key_attach, key_run = jax.random.split(jax.random.wrap_key_data(
         schemes.key_data(key)), 3)
     lower, upper = _bounds(config)
-    gaits = schemes.random_gaits(key_gait, config.population, lower, upper)
+    gaits = gaitlib.uniform(key_gait, config.population, lower, upper)
     pick = jax.random.randint(key_attach, (config.population, NUM_MUSCLES, 2), 0,
                               b.surface.shape[0])
     attachments = b.surface[pick]
     if config.attachment_init == "initial":
         attachments = attachments.at[0].set(b.initial)
-    ref_gait = schemes.best_guess_gait(b.mesh, b.initial)
+    ref_gait = gaitlib.peristaltic(b.mesh, b.initial)
     minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
     return State(
         key=jax.random.key_data(key_run),
@@ -225,7 +211,6 @@ def init(key, config: Config) -> State:
 
 
 def _generation(state: State, b: Body, params: dict, cfg: Config):
-    TRACES["count"] += 1
     g = state.generation
     evolving = evolving_at(g, cfg)
     evolve_gait = evolving == 0
@@ -355,6 +340,32 @@ def best(state: State, config: Config) -> dict:
         "evolving": evolving,
         "fitness": float(fit),
         "resolution": config.resolution,
-        "gait": schemes.gait_table(gait),
+        "gait": gaitlib.to_table(gait),
         "attachments": np.asarray(pairs).tolist(),
     }
+
+
+def robot(best: dict, config: Config) -> schemes.Robot:
+    """A `best(state, config)` dict as the robot its fitness was scored as."""
+    return schemes.Robot(body(config.resolution).mesh, physics.Material.best_guess(),
+                         gaitlib.to_muscles(best["attachments"], gaitlib.from_table(best["gait"])),
+                         None, config.sim, config.steps, getattr(fitnesslib, config.fitness))
+
+
+def evaluations_per_generation(config: Config) -> int:
+    """One population (the evolving one) against the other's reference."""
+    return config.population
+
+
+def record(metrics: dict, config: Config) -> dict:
+    """The mesh of the generation, for its record."""
+    return {"resolution": config.resolution}
+
+
+SCHEME = schemes.Scheme(
+    name="gait_muscle", Config=Config, init=init, make_generation=make_generation,
+    run_generation=run_generation, best=best, num_generations=num_generations, robot=robot,
+    evaluations_per_generation=evaluations_per_generation, record=record,
+    populations=("gait_", "attachment_"), run_length_fields=("generations_each",),
+    mesh_fields={"resolution": "resolution"},
+    plots=schemes.Plots(switch_column="evolving", switch_label="see-saw switch"))

@@ -1,6 +1,6 @@
 """Machinery shared by the three co-design schemes (`gait_muscle`, `gait_material`,
 `developmental`): the registry entry type, the static/dynamic split of a config, host-side
-timing, population statistics, gait genomes and the batched gait evaluation.
+timing, population statistics, the gait operators and the batched gait evaluation.
 
 Each scheme is evosax-style ask/evaluate/tell with all state in one pytree:
 
@@ -23,21 +23,87 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from softjax import gait as gaitlib
 from softjax import physics, sharding
 from softjax.coevo import operators as ops
 
-GAIT_FIELDS = ("period", "phase", "duty")
+GAIT_SIM = physics.SimConfig(substeps=32, muscle_force=1.0)
+"""The gait schemes' simulator settings: 32 substeps, 1 N muscles. A muscle pulls on single
+vertices, the lightest of which weigh about 1 g on the low caterpillar; this is the cheapest
+setting whose evolved gaits hold at 4x the substeps (docs/physics.md, "Defaults")."""
+
+
+class Robot(NamedTuple):
+    """One individual as a simulatable robot: everything its evaluation's rollout used.
+
+    Attributes:
+        mesh: the body, on the ground.
+        material: its material (scalar leaves).
+        muscles: its muscles (gait schemes) or None.
+        cycle: the stiffness cycle (developmental) or None.
+        sim: simulator settings.
+        steps: the evaluation horizon, steps.
+        score: `score(centroid f32[steps + 1, 3], failed) -> fitness`, the scheme's fitness.
+    """
+
+    mesh: Any
+    material: physics.Material
+    muscles: physics.Muscles | None
+    cycle: physics.StiffnessCycle | None
+    sim: physics.SimConfig
+    steps: int
+    score: Callable
+
+
+class Plots(NamedTuple):
+    """What the fitness plot of a run marks, as columns of its per-generation records.
+
+    Attributes:
+        switch_column: a schedule switch is a generation where this column changes.
+        switch_label: the legend of those marks.
+        annotate_column: a column whose value is written at each switch (or None).
+        twin_column: a column drawn on a second axis when it varies (or None).
+        twin_label: that axis' label (default: the column's name).
+        extra: further plots of the run by name (`"materials"`).
+    """
+
+    switch_column: str
+    switch_label: str
+    annotate_column: str | None = None
+    twin_column: str | None = None
+    twin_label: str = ""
+    extra: tuple[str, ...] = ()
 
 
 class Scheme(NamedTuple):
-    """A registry entry: what the app and the tests need to run a scheme."""
+    """A registry entry: everything the app and the tests need to know of a scheme.
+
+    Attributes:
+        name: the registry key.
+        Config: the settings dataclass.
+        init: `init(key, config) -> state`.
+        make_generation: `make_generation(config) -> generation(state) -> (state, metrics)`.
+        run_generation: `run_generation(state, config) -> (state, metrics)` with wall time.
+        best: `best(state, config) -> dict`, the best individual in printable form.
+        num_generations: `num_generations(config) -> int`, the run's length.
+        robot: `robot(best, config) -> Robot`, a `best` dict as the robot it was scored as.
+        evaluations_per_generation: `(config) -> int` rollouts of one generation.
+        record: `record(metrics, config) -> dict` of scalars a generation's record adds to
+            the metrics' own (the mesh, the best material, body sizes).
+        populations: metric prefixes of the populations (`"gait_"`; `""` for one).
+        run_length_fields: Config fields that only set how long a run lasts, so a finished
+            run may be resumed with other values.
+        mesh_fields: the app's `mesh.*` keys (`resolution`, `switches`, `switch_every`)
+            mapped to the Config fields they set.
+        plots: what the run's plots show (`Plots`).
+    """
 
     name: str
     Config: type
@@ -46,6 +112,13 @@ class Scheme(NamedTuple):
     run_generation: Callable[..., tuple]
     best: Callable[..., dict]
     num_generations: Callable[..., int]
+    robot: Callable[..., Robot]
+    evaluations_per_generation: Callable[..., int]
+    record: Callable[..., dict]
+    populations: tuple[str, ...]
+    run_length_fields: tuple[str, ...]
+    mesh_fields: Mapping[str, str]
+    plots: Plots
 
     def run(self, key, config, num_generations: int | None = None, state=None, callback=None):
         """Run from `init(key, config)` (or from `state`) up to `num_generations` in total.
@@ -140,37 +213,6 @@ def best_of(population, fitness):
 
 
 # -------------------------------------------------------------------- gaits
-def gait_bounds(num_muscles: int, period_min, period_max, duty_min, duty_max):
-    """Per-locus bounds `(lower, upper)`, each `f32[num_muscles, 3]` over (period, phase,
-    duty); periods and phases in steps, the phase in `[0, period_max]`."""
-    lower = jnp.tile(jnp.array([period_min, 0.0, duty_min], jnp.float32), (num_muscles, 1))
-    upper = jnp.tile(jnp.array([period_max, period_max, duty_max], jnp.float32),
-                     (num_muscles, 1))
-    return lower, upper
-
-
-def random_gaits(key, num: int, lower, upper):
-    """`f32[num, M, 3]` gaits uniform within the bounds."""
-    u = jax.random.uniform(key, (num,) + lower.shape)
-    return lower + u * (upper - lower)
-
-
-def best_guess_gait(mesh, pairs, period: float = 60.0, duty: float = 0.5):
-    """A hand-made gait `f32[M, 3]`: a peristaltic wave from tail to head (host).
-
-    Every muscle fires with `period` steps (60 = 1 s) and `duty` (half the period); its
-    phase grows with the x of its midpoint from 0 at the rearmost muscle to 3/4 of a
-    period at the frontmost, the rear-to-front wave a caterpillar crawls with, both sides
-    in step. It is the reference gait before any gait has been evolved.
-    """
-    vertices = np.asarray(mesh.vertices, np.float64)
-    x = vertices[np.asarray(pairs)].mean(axis=1)[:, 0]
-    span = x.max() - x.min()
-    frac = (x - x.min()) / span if span > 0 else np.zeros_like(x)
-    gait = np.stack([np.full_like(x, period), 0.75 * period * frac, np.full_like(x, duty)], 1)
-    return jnp.asarray(gait, jnp.float32)
-
-
 def gait_ops(lower, upper, boundary: str):
     """`(mutate(key, gait, rate, scale), crossover)` for real-valued genomes in bounds."""
 
@@ -200,16 +242,9 @@ def simulate_gaits(mesh, pairs, gaits, materials, num_steps: int, sim: physics.S
     # jax.vmap(physics.simulate) (tested in test_physics), several times faster on a CPU.
     # With several devices the batch is split over them (softjax.sharding).
     def run(pairs, gaits, materials):
-        muscles = physics.Muscles(pairs=pairs, period=gaits[..., 0], phase=gaits[..., 1],
-                                  duty=gaits[..., 2], active=pairs[..., 0] != pairs[..., 1])
+        muscles = gaitlib.to_muscles(pairs, gaits)
         rollout = physics.simulate_population(mesh, physics.Material.from_array(materials),
                                               num_steps, muscles=muscles, config=sim)
         return rollout.centroid, rollout.failed
 
     return sharding.map_population(run, pairs, gaits, materials)
-
-
-def gait_table(gait) -> list[dict]:
-    """A gait as printable rows `{"period", "phase", "duty"}` (steps, steps, fraction)."""
-    gait = np.asarray(gait)
-    return [dict(zip(GAIT_FIELDS, map(float, row), strict=True)) for row in gait]

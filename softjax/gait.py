@@ -1,0 +1,108 @@
+"""The gait genome: one square wave per muscle, `(period, phase, duty)`.
+
+A gait is `f32[..., M, 3]`: per muscle its period and phase in simulation steps (60 steps
+= 1 s) and its duty, the fraction of the period the muscle pulls. The gait schemes evolve
+it, `softjax.gradient` refines it, the app prints and replays it; all of them take its
+bounds, its printable form and its muscles from here.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from softjax import physics
+
+FIELDS = ("period", "phase", "duty")
+
+PERIOD_MIN = 20.0
+"""Shortest period, steps (1/3 s): faster square waves only shake the body."""
+PERIOD_MAX = 200.0
+"""Longest period, steps (3.3 s); the phase spans the same range, a delay of up to one
+longest period."""
+DUTY_MIN = 0.1
+DUTY_MAX = 0.9
+"""Duty bounds: a muscle always on or always off is no gait."""
+
+
+def check_bounds(period_min, period_max, duty_min, duty_max) -> None:
+    """Raise a ValueError naming the values unless `0 < period_min <= period_max` and
+    `0 <= duty_min <= duty_max <= 1` (host; the configs call it on construction)."""
+    if not 0 < period_min <= period_max:
+        raise ValueError(f"need 0 < period_min <= period_max, got {period_min}, {period_max}")
+    if not 0 <= duty_min <= duty_max <= 1:
+        raise ValueError(f"need 0 <= duty_min <= duty_max <= 1, got {duty_min}, {duty_max}")
+
+
+def bounds(num_muscles: int, period_min: float = PERIOD_MIN, period_max: float = PERIOD_MAX,
+           duty_min: float = DUTY_MIN, duty_max: float = DUTY_MAX):
+    """Per-locus bounds `(lower, upper)`, each `f32[num_muscles, 3]`; the phase in
+    `[0, period_max]`.
+
+    Raises:
+        ValueError: bounds that are empty or out of their domain (`check_bounds`).
+    """
+    check_bounds(period_min, period_max, duty_min, duty_max)
+    lower = jnp.tile(jnp.array([period_min, 0.0, duty_min], jnp.float32), (num_muscles, 1))
+    upper = jnp.tile(jnp.array([period_max, period_max, duty_max], jnp.float32),
+                     (num_muscles, 1))
+    return lower, upper
+
+
+def uniform(key, num: int, lower, upper):
+    """`f32[num, *lower.shape]` genomes uniform within `(lower, upper)` (any real genome:
+    gaits, or materials within their bounds)."""
+    u = jax.random.uniform(key, (num,) + jnp.shape(lower))
+    return lower + u * (upper - lower)
+
+
+def peristaltic(mesh, pairs, period: float = 60.0, duty: float = 0.5):
+    """A hand-made gait `f32[M, 3]`: a rear-to-front wave, both sides in step (host).
+
+    Every muscle fires with `period` steps and `duty`; its phase grows with the x of its
+    midpoint from 0 at the rearmost muscle to 3/4 of a period at the frontmost, the wave a
+    caterpillar crawls with. It is the schemes' reference gait before any has evolved.
+    """
+    vertices = np.asarray(mesh.vertices, np.float64)
+    x = vertices[np.asarray(pairs)].mean(axis=1)[:, 0]
+    span = x.max() - x.min()
+    frac = (x - x.min()) / span if span > 0 else np.zeros_like(x)
+    gait = np.stack([np.full_like(x, period), 0.75 * period * frac, np.full_like(x, duty)], 1)
+    return jnp.asarray(gait, jnp.float32)
+
+
+def to_muscles(pairs, gaits) -> physics.Muscles:
+    """Muscles from attachment pairs `i32[..., M, 2]` and gaits `f32[..., M, 3]` (one robot
+    or a batch). A muscle with both ends on one vertex is inactive: that is how the
+    attachment genome switches a muscle off."""
+    pairs = jnp.asarray(pairs, jnp.int32)
+    gaits = jnp.asarray(gaits)
+    if pairs.shape[:-1] != gaits.shape[:-1] or pairs.shape[-1] != 2 or gaits.shape[-1] != 3:
+        raise ValueError(f"pairs must be [..., M, 2] and gaits [..., M, 3] with the same "
+                         f"leading shape, got {pairs.shape} and {gaits.shape}")
+    return physics.Muscles(pairs=pairs, period=gaits[..., 0], phase=gaits[..., 1],
+                           duty=gaits[..., 2], active=pairs[..., 0] != pairs[..., 1])
+
+
+def to_table(gait) -> list[dict]:
+    """A gait `[M, 3]` as printable rows `{"period", "phase", "duty"}` (host)."""
+    return [dict(zip(FIELDS, map(float, row), strict=True)) for row in np.asarray(gait)]
+
+
+def from_table(rows) -> np.ndarray:
+    """`to_table`'s rows back as `f32[M, 3]`.
+
+    Raises:
+        ValueError: a row without one of `FIELDS`.
+    """
+    try:
+        return np.array([[row[f] for f in FIELDS] for row in rows], np.float32)
+    except (KeyError, TypeError) as error:
+        raise ValueError(f"a gait row must have the fields {FIELDS}, got {rows!r:.200}") \
+            from error
+
+
+__all__ = ["DUTY_MAX", "DUTY_MIN", "FIELDS", "PERIOD_MAX", "PERIOD_MIN", "bounds",
+           "check_bounds",
+           "from_table", "peristaltic", "to_muscles", "to_table", "uniform"]
