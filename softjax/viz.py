@@ -26,10 +26,9 @@ Size. plotly.js is about 4.8 MB; what else a page holds is almost all the frames
 positions. They are stored as float32 (plotly's base64 typed arrays, 4 bytes a coordinate:
 about 1/10 mm resolution at 1 m, far below what the eye sees), only for the vertices of the
 surface, and the number of frames is thinned evenly (the first and the last always kept) so
-that the frames take at most `frame_bytes` (default 4 MB); no other quantisation. Measured
-(tests/test_viewer.py, 800 frames, ten muscles): a 1000-tet box (222 surface vertices) keeps
-712 frames in 8.7 MB, the 1030-tet caterpillar (438 surface vertices) 441 frames in 9.0 MB.
-The written page is checked against `max_bytes` (10 MB): an oversized one is an error.
+that the frames take at most `frame_bytes` (default 4 MB); no other quantisation (the sizes
+of real pages are in README.md, "The viewer"). The written page is checked against
+`max_bytes` (10 MB): an oversized one is an error.
 """
 
 from __future__ import annotations

@@ -7,9 +7,8 @@ deformation; the deformation's velocity decays by `exp(-rate dt)` (after Müller
 substeps), the same on any mesh of the same body (every deformation mode decays at the same
 rate), and keeps linear and angular momentum exactly; it damps neither falling, sliding nor
 turning. A viscosity acting through the tets cannot do this with a local solver: a
-Gauss-Seidel or Jacobi pass hardly reaches the smooth modes of a stiff body (measured
-2026-12-17: a viscous pass removed 2.5 % of a stretching block's energy where 15 % was due;
-docs/physics.md).
+Gauss-Seidel or Jacobi pass hardly reaches the smooth modes of a stiff body (docs/physics.md,
+"Damping", has the measurement).
 """
 
 from __future__ import annotations
