@@ -47,6 +47,7 @@ SHARED_FIXTURES = {
     "runs": "scheme_runs",  # tests/test_schemes.py: each scheme's tiny seeded run
     "gait_material_smoke": "scheme_runs",
     "smoke_run": "app_smoke",  # tests/test_app.py: the app's three smoke runs
+    "two_devices": "two_devices",  # tests/test_sharding.py: a subprocess on two devices
 }
 
 

@@ -103,7 +103,8 @@ def test_abstract_state_is_the_restore_target_of_a_real_init(tmp_path):
     config = developmental.Config(population=4, generations=2, iterations=2, max_tets=16,
                                   steps=400, cycle_period=100, fitness_window=3)
     abstract, state = abstract_state(developmental.init, jax.random.key(0), config)
-    assert abstract.genomes.shape == (4, 7, 5) and abstract.genomes.dtype == jnp.int32
+    assert abstract.grammar.population.shape == (4, 7, 5)
+    assert abstract.grammar.population.dtype == jnp.int32
     ckpt = Checkpointer(tmp_path / "checkpoints")
     ckpt.save(0, state, app_config.fingerprint("developmental", config, 0, abstract))
     restored = ckpt.restore(0, abstract)

@@ -240,6 +240,7 @@ def _refine_batch():
     return run
 
 
+@pytest.mark.slow  # 3 compilations of 6 Adam steps through 100-step rollouts (2-3 min)
 def test_refine_elites_ascends_and_treats_each_elite_independently():
     gaits = jnp.asarray(np.stack([GAIT, GAIT[::-1]]), jnp.float32)
     materials = jnp.asarray(np.stack([MATERIAL, [0.5, 0.6, 0.9, 0.2]]), jnp.float32)

@@ -21,9 +21,8 @@ import trimesh
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
-from softjax import lsystem
+from softjax import compiler, lsystem
 from softjax import mesh as M
-from softjax.lsystem import growth
 from softjax.lsystem.genome import NUM_USED
 from softjax.lsystem.spec import MERGE_TOLERANCE, seed_vertices
 from softjax.mesh.tetmesh import TET_FACES, TetMesh, exposed_faces, signed_volumes, unique_edges
@@ -485,15 +484,20 @@ def test_changing_iterations_does_not_recompile():
     grow(lsystem.TABLE2, 1, CAP)
     grow_population(population, 1, CAP)
     grow_each(population, jnp.ones(BATCH, jnp.int32), CAP)
-    before = growth.TRACES["grow"]
-    for n in (0, 2, 3, 7, 12):
-        grow(lsystem.TABLE2, n, CAP)
-        grow(lsystem.TABLE2, jnp.int32(n), CAP)
-        grow(np.asarray(population[n]), n, CAP)
-        grow(extended, n, CAP)  # plain and extended genomes share the compilation
-        grow_population(population, n, CAP)
-        grow_each(population, (jnp.arange(BATCH) + n) % 13, CAP)
-    assert growth.TRACES["grow"] == before
+    counts = [0, 2, 3, 7, 12]
+    # the arguments made first: building them runs (and compiles) small jnp programs
+    args = [(n, jnp.int32(n), np.asarray(population[n]), (jnp.arange(BATCH) + n) % 13)
+            for n in counts]
+    jax.block_until_ready(args)
+    with compiler.count_compiles() as compiled:
+        for n, traced_n, one, each in args:
+            grow(lsystem.TABLE2, n, CAP)
+            grow(lsystem.TABLE2, traced_n, CAP)
+            grow(one, n, CAP)
+            grow(extended, n, CAP)  # plain and extended genomes share the compilation
+            grow_population(population, n, CAP)
+            grow_each(population, each, CAP)
+    assert compiled.count == 0
 
 
 def test_trajectory_holds_every_stage():

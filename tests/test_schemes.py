@@ -229,7 +229,9 @@ def gait_material_smoke():
     return get
 
 
-@pytest.mark.parametrize("name", SLOW_SCHEMES)
+# A claim about evolution on a tiny run (a few seeds' luck at this scale): -m slow.
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
 def test_smoke_run_improves_on_generation_zero(runs, gait_material_smoke, name):
     history = (gait_material_smoke("none") if name == "gait_material" else runs(name))["history"]
     first, last = history[0], history[-1]
@@ -297,11 +299,11 @@ def test_gait_muscle_see_saw_at_configured_generations(runs):
         np.testing.assert_array_equal(m["ref_attachment"], expect_att)
     # Only the evolving population changes.
     states = runs("gait_muscle")["states"]
-    np.testing.assert_array_equal(states[3].gaits, states[2].gaits)
-    assert not np.array_equal(states[3].attachments, states[2].attachments)
-    assert not np.array_equal(states[5].gaits, states[4].gaits)
+    np.testing.assert_array_equal(states[3].gait.population, states[2].gait.population)
+    assert not np.array_equal(states[3].attachment.population, states[2].attachment.population)
+    assert not np.array_equal(states[5].gait.population, states[4].gait.population)
     surface = set(meshlib.surface_vertices(gait_muscle.body("low").mesh).tolist())
-    assert set(np.unique(states[-1].attachments).tolist()) <= surface
+    assert set(np.unique(states[-1].attachment.population).tolist()) <= surface
 
 
 def test_gait_material_swaps_and_switches_at_configured_generations(runs):
@@ -328,10 +330,11 @@ def test_gait_material_swaps_and_switches_at_configured_generations(runs):
     np.testing.assert_array_equal(post.pairs, meshlib.muscles_to_mesh(states[4].pairs,
                                                                       low, medlow))
     np.testing.assert_array_equal(states[5].pairs, post.pairs)
-    for field in ("gaits", "materials", "gait_fitness", "ref_gait", "ref_material"):
-        np.testing.assert_array_equal(getattr(post, field), getattr(states[4], field))
+    for field in ("gait", "material", "ref_gait", "ref_material"):
+        _assert_tree_equal(getattr(post, field), getattr(states[4], field))
     lo, hi = gait_material.MATERIAL_LOWER, gait_material.MATERIAL_UPPER
-    assert np.all(states[-1].materials >= lo) and np.all(states[-1].materials <= hi)
+    materials = states[-1].material.population
+    assert np.all(materials >= lo) and np.all(materials <= hi)
 
 
 def test_gait_material_refine_options_are_checked():
@@ -373,9 +376,9 @@ def test_gait_material_gradient_refinement_joins_the_population(gait_material_sm
         np.testing.assert_array_equal(new[: p - r], old[: p - r])
         assert np.all(np.any(new[p - r:] != old[p - r:], axis=tuple(range(1, new.ndim))))
     lower, upper = (np.asarray(b) for b in gait_material._bounds(GAIT_MATERIAL_SMOKE))
-    assert np.all((after.gaits >= lower) & (after.gaits <= upper))
+    assert np.all((after.gait.population >= lower) & (after.gait.population <= upper))
     lo, hi = gait_material.MATERIAL_LOWER, gait_material.MATERIAL_UPPER
-    assert np.all((after.materials >= lo) & (after.materials <= hi))
+    assert np.all((after.material.population >= lo) & (after.material.population <= hi))
     # The GA's own (hard-wave) evaluation in generation k: the shared rows score as in the
     # plain run, and the refined copies are evaluated like any other row (finite, and not
     # the scores of the rows they replaced). Whether they also beat the plain run depends
@@ -387,6 +390,7 @@ def test_gait_material_gradient_refinement_joins_the_population(gait_material_sm
         assert np.all(gen[field][p - r:] != plain_gen[field][p - r:])
 
 
+@pytest.mark.slow  # the developmental tiny run (1.5-2 min); elitism: tests/test_strategy.py
 def test_developmental_iterations_and_elitism(runs):
     record = runs("developmental")
     history, states = record["history"], record["states"]
@@ -397,19 +401,24 @@ def test_developmental_iterations_and_elitism(runs):
         m, before, after = history[g], states[g], states[g + 1]
         # 50 % elitism: the best by diversity-adjusted score survive unchanged, best first.
         order = np.argsort(-m["scores"], kind="stable")[: config.num_elites]
-        np.testing.assert_array_equal(after.genomes[: config.num_elites],
-                                      before.genomes[order])
+        np.testing.assert_array_equal(after.grammar.population[: config.num_elites],
+                                      before.grammar.population[order])
         assert int(m["num_tets"].max()) <= config.max_tets
 
 
-def test_registry_best_is_printable(runs):
-    for name in NAMES:
-        out = SCHEMES[name].best(runs(name)["state"], TINY[name])
-        assert out["scheme"] == name and out["generation"] == GENERATIONS
-        # The best robot of the last evaluation, as the metrics reported it.
-        assert np.isclose(out["fitness"], runs(name)["history"][-1]["best"])
-        # printable means JSON: what the app writes to best/best.json reads back the same
-        assert json.loads(json.dumps(out)) == out
+@pytest.mark.parametrize("name", SLOW_SCHEMES)
+def test_registry_best_is_printable(runs, name):
+    out = SCHEMES[name].best(runs(name)["state"], TINY[name])
+    assert out["scheme"] == name and out["generation"] == GENERATIONS
+    # The best robot of the last evaluation, as the metrics reported it.
+    assert np.isclose(out["fitness"], runs(name)["history"][-1]["best"])
+    # printable means JSON: what the app writes to best/best.json reads back the same
+    assert json.loads(json.dumps(out)) == out
+    # and the registry makes it the robot it was scored as (tests/test_app.py replays it)
+    robot = SCHEMES[name].robot(out, TINY[name])
+    assert robot.steps == TINY[name].steps and robot.sim == TINY[name].sim
+    if "gait" in out:
+        np.testing.assert_allclose(robot.muscles.period, [g["period"] for g in out["gait"]])
 
 
 # ------------------------------------------------------------------ slow scientific runs
@@ -434,7 +443,7 @@ def test_gait_muscle_symmetry_of_evolved_attachments():
     entry = SCHEMES["gait_muscle"]
     state, history = entry.run(jax.random.key(1), config)
     b = gait_muscle.body(config.resolution)
-    evolved = np.asarray(state.best_attachment)
+    evolved = np.asarray(state.attachment.best)
     evolved = evolved[evolved[:, 0] != evolved[:, 1]]
     keys = jax.random.split(jax.random.key(2), 200)
     surface = np.asarray(b.surface)
@@ -470,9 +479,9 @@ def test_gait_material_evolved_vs_best_guess_material():
     entry = SCHEMES["gait_material"]
     state, history = entry.run(jax.random.key(1), config)
     mesh = gait_material.body("low")
-    gait = state.best_gait
+    gait = state.gait.best
     guess = jnp.asarray(history[0]["ref_material"])  # Material.best_guess()
-    materials = jnp.stack([state.best_material, guess])
+    materials = jnp.stack([state.material.best, guess])
     pairs = jnp.broadcast_to(state.pairs, (2,) + state.pairs.shape)
     centroid, failed = schemes.simulate_gaits(mesh, pairs, jnp.stack([gait, gait]), materials,
                                               config.steps, config.sim)
@@ -485,7 +494,7 @@ def test_gait_material_evolved_vs_best_guess_material():
         f"simulator: {config.sim.substeps} substeps, {config.sim.muscle_force:g} N muscles "
         "(`gait_material.SIM`).",
         "evolved material: " + ", ".join(
-            f"{n} {v:.3f}" for n, v in zip(names, np.asarray(state.best_material),
+            f"{n} {v:.3f}" for n, v in zip(names, np.asarray(state.material.best),
                                            strict=True)),
         f"best gait with evolved material: {evolved_fit:.4f} m; with best-guess material: "
         f"{guess_fit:.4f} m.",

@@ -1,4 +1,5 @@
-"""Evolution: GA operators, fitness of a rollout, schedules and the paper's three schemes.
+"""Evolution: the GA (`strategy`, ask/tell), its operators, fitness of a rollout, schedules
+and the paper's three schemes.
 
 `SCHEMES` maps each scheme's name to its module's `SCHEME`, a `schemes.Scheme`: the
 Config, the generation, the best robot, and what the app and the tests would otherwise
@@ -14,10 +15,11 @@ from softjax.coevo import (  # noqa: F401
     operators,
     schedules,
     schemes,
+    strategy,
 )
 
 SCHEMES = {module.SCHEME.name: module.SCHEME
            for module in (gait_muscle, gait_material, developmental)}
 
 __all__ = ["SCHEMES", "developmental", "fitness", "gait_material", "gait_muscle", "operators",
-           "schedules", "schemes"]
+           "schedules", "schemes", "strategy"]

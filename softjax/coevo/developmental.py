@@ -42,7 +42,7 @@ import numpy as np
 from softjax import compiler, lsystem, physics, sharding
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
-from softjax.coevo import schedules, schemes
+from softjax.coevo import schedules, schemes, strategy
 
 ITERATION_SCHEDULES = ("fixed", "linear")
 TRAJECTORIES = ("final", "mean", "max")
@@ -143,20 +143,17 @@ class State:
         key: `u32[2]` key data.
         generation: `i32[]` generations done.
         evaluations: `i32[]` rollouts done.
-        genomes: `i32[P, K, 5]`, the genomes to evaluate next.
-        fitness: `f32[P]` raw fitness of the last evaluation (-inf before the first).
-        scores: `f32[P]` the same after the diversity rule (what selection used).
-        best_genome: `i32[K, 5]`, best_fitness: `f32[]`, of the last evaluation.
+        grammar: the GA (`strategy.GAState`): `population` `i32[P, K, 5]`, the genomes to
+            evaluate next; `fitness` `f32[P]`, the raw fitness of the last evaluation (-inf
+            before the first); `best` `i32[K, 5]` and `best_fitness` of it.
+        scores: `f32[P]` the last fitness after the diversity rule (what selection used).
     """
 
     key: jax.Array
     generation: jax.Array
     evaluations: jax.Array
-    genomes: jax.Array
-    fitness: jax.Array
+    grammar: strategy.GAState
     scores: jax.Array
-    best_genome: jax.Array
-    best_fitness: jax.Array
 
 
 def num_generations(config: Config) -> int:
@@ -176,17 +173,28 @@ def init(key, config: Config) -> State:
     key_genomes, key_run = jax.random.split(jax.random.wrap_key_data(schemes.key_data(key)))
     genomes = jax.vmap(lambda k: lsystem.random_genome(k, config.num_labels))(
         jax.random.split(key_genomes, config.population))
-    minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
     return State(
         key=jax.random.key_data(key_run),
         generation=jnp.int32(0),
         evaluations=jnp.int32(0),
-        genomes=genomes,
-        fitness=minus_inf,
-        scores=minus_inf,
-        best_genome=genomes[0],
-        best_fitness=jnp.float32(-jnp.inf),
+        grammar=strategy.init_state(genomes),
+        scores=jnp.full(config.population, -jnp.inf, jnp.float32),
     )
+
+
+def ga(config: Config) -> strategy.GA:
+    """The paper's GA (section 5.3): 50 % elites and fitness-proportional parents, both on
+    the diversity-adjusted scores; of the offspring, `num_crossover` single-point crossovers
+    and the rest single mutations (`lsystem.crossover`, `lsystem.mutate`)."""
+    return strategy.GA(num_elites=config.num_elites, selection="roulette",
+                       crossover=lsystem.crossover,
+                       mutate=lambda k, genome, params: lsystem.mutate(k, genome),
+                       num_crossover=config.num_crossover)
+
+
+# The developmental GA's offspring are fixed counts (`num_crossover`), not traced rates
+# (plain floats: importing the module starts no JAX backend).
+_NO_RATES = strategy.GAParams(crossover_rate=0.0, mutation_rate=0.0, mutation_scale=0.0)
 
 
 def pairwise_edit_distance(genomes):
@@ -280,51 +288,36 @@ def _evaluate(genomes, iterations, cfg: Config):
 def _generation(state: State, params: dict, cfg: Config):
     g = state.generation
     iterations = iterations_at(g, cfg)
-    fitness, info = _evaluate(state.genomes, iterations, cfg)
-    distance = pairwise_edit_distance(state.genomes)
+    strategy_ = ga(cfg)
+    key, key_breed = jax.random.split(jax.random.wrap_key_data(state.key))
+    genomes, _ = strategy_.ask(key_breed, state.grammar, _NO_RATES)
+    fitness, info = _evaluate(genomes, iterations, cfg)
+    distance = pairwise_edit_distance(genomes)
     if cfg.diversity:
         scores = diversity_scores(fitness, distance, params["diversity_tolerance"],
                                   params["diversity_factor"])
     else:
         scores = fitness
-    best_genome, best_fitness = schemes.best_of(state.genomes, fitness)
-
-    # Elites by score; parents fitness-proportional on score; 40 % crossover, 60 % mutation.
-    key, key_parents, key_cross, key_mutate = jax.random.split(
-        jax.random.wrap_key_data(state.key), 4)
-    num_offspring = cfg.population - cfg.num_elites
-    num_cross = cfg.num_crossover
-    num_mutate = num_offspring - num_cross
-    parents = ops.roulette_selection(key_parents, scores, 2 * num_cross + num_mutate)
-    first = state.genomes[parents[:num_cross]]
-    second = state.genomes[parents[num_cross:2 * num_cross]]
-    crossed = jax.vmap(lsystem.crossover)(jax.random.split(key_cross, num_cross), first, second)
-    mutated = jax.vmap(lsystem.mutate)(jax.random.split(key_mutate, num_mutate),
-                                       state.genomes[parents[2 * num_cross:]])
-    offspring = jnp.concatenate([crossed, mutated], axis=0)
-    genomes = ops.with_elites(state.genomes, scores, offspring, cfg.num_elites)
+    grammar = strategy_.tell(key_breed, genomes, fitness, state.grammar, _NO_RATES,
+                             scores=scores)
 
     p = cfg.population
-    evaluations = state.evaluations + p * (1 if cfg.trajectory == "final"
-                                           else cfg.trajectory_stages)
+    evaluations = state.evaluations + evaluations_per_generation(cfg)
     new_state = State(
         key=jax.random.key_data(key),
         generation=g + 1,
         evaluations=evaluations,
-        genomes=genomes,
-        fitness=fitness,
+        grammar=grammar,
         scores=scores,
-        best_genome=best_genome,
-        best_fitness=best_fitness,
     )
     off_diagonal = jnp.sum(distance) / max(p * (p - 1), 1)
     metrics = {
         "generation": g,
         "iterations": iterations,
-        "fitness": fitness,
+        "fitness": grammar.fitness,
         "scores": scores,
-        **schemes.population_stats(fitness, ""),
-        "best_genome": best_genome,
+        **schemes.population_stats(grammar.fitness, ""),
+        "best_genome": grammar.best,
         "diversity": off_diagonal.astype(jnp.float32),
         "num_zeroed": jnp.sum((scores == 0) & (fitness != 0)).astype(jnp.int32),
         "num_tets": info["num_tets"],
@@ -365,12 +358,12 @@ def phenotype(genome, config: Config, generation: int | None = None):
 
 def best(state: State, config: Config) -> dict:
     """The best genome of the last evaluation, printable and exportable (host)."""
-    genome = np.asarray(state.best_genome)
+    genome = np.asarray(state.grammar.best)
     last = max(int(state.generation) - 1, 0)
     return {
         "scheme": "developmental",
         "generation": int(state.generation),
-        "fitness": float(state.best_fitness),
+        "fitness": float(state.grammar.best_fitness),
         "iterations": int(iterations_at(last, config)),
         "genome": genome.tolist(),
         "rules": lsystem.format(genome),

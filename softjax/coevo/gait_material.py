@@ -49,7 +49,7 @@ from softjax import gait as gaitlib
 from softjax import mesh as meshlib
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
-from softjax.coevo import schedules, schemes
+from softjax.coevo import schedules, schemes, strategy
 
 NUM_MUSCLES = 8
 FITNESSES = ("distance", "forward_distance")
@@ -167,9 +167,9 @@ class State:
         evaluations: `i32[]` rollouts done.
         stage: `i32[]` index into `config.schedule.stages` of the current mesh.
         pairs: `i32[M, 2]` the fixed muscles on the current mesh.
-        gaits: `f32[P, M, 3]`, materials: `f32[P, 4]`: the individuals to evaluate next.
-        gait_fitness, material_fitness: `f32[P]` of the last evaluation (-inf before).
-        best_gait, best_material (with `*_fitness`): best of the last evaluation.
+        gait: the gaits' GA (`strategy.GAState`): `population` `f32[P, M, 3]` to evaluate
+            next, the fitness and best of its last evaluation.
+        material: the materials' GA: `population` `f32[P, 4]`.
         ref_gait, ref_material: the references each population is evaluated with.
     """
 
@@ -178,14 +178,8 @@ class State:
     evaluations: jax.Array
     stage: jax.Array
     pairs: jax.Array
-    gaits: jax.Array
-    materials: jax.Array
-    gait_fitness: jax.Array
-    material_fitness: jax.Array
-    best_gait: jax.Array
-    best_gait_fitness: jax.Array
-    best_material: jax.Array
-    best_material_fitness: jax.Array
+    gait: strategy.GAState
+    material: strategy.GAState
     ref_gait: jax.Array
     ref_material: jax.Array
 
@@ -217,24 +211,33 @@ def init(key, config: Config) -> State:
                                      jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER))
     ref_gait = gaitlib.peristaltic(mesh, pairs)
     ref_material = physics.Material.best_guess().as_array()
-    minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
     return State(
         key=jax.random.key_data(key_run),
         generation=jnp.int32(0),
         evaluations=jnp.int32(0),
         stage=jnp.int32(0),
         pairs=pairs,
-        gaits=gaits,
-        materials=materials,
-        gait_fitness=minus_inf,
-        material_fitness=minus_inf,
-        best_gait=ref_gait,
-        best_gait_fitness=jnp.float32(-jnp.inf),
-        best_material=ref_material,
-        best_material_fitness=jnp.float32(-jnp.inf),
+        gait=strategy.init_state(gaits, best=ref_gait),
+        material=strategy.init_state(materials, best=ref_material),
         ref_gait=ref_gait,
         ref_material=ref_material,
     )
+
+
+def strategies(cfg: Config, params: dict):
+    """`(gait GA, material GA, GAParams)`: per-locus Gaussian mutation within the bounds
+    and two-point crossover on both, with one set of rates."""
+    def ga(lower, upper):
+        return strategy.GA(
+            num_elites=cfg.num_elites, selection=cfg.selection,
+            tournament_size=cfg.tournament_size,
+            crossover=lambda k, x, y: ops.two_point_crossover(k, x, y)[0],
+            mutate=lambda k, x, p: ops.gaussian_mutation(k, x, lower, upper, p.mutation_rate,
+                                                         p.mutation_scale, cfg.boundary))
+
+    params = strategy.GAParams(params["crossover_rate"], params["mutation_rate"],
+                               params["mutation_scale"])
+    return ga(*_bounds(cfg)), ga(jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER)), params
 
 
 def _generation(state: State, mesh, params: dict, swap_every, cfg: Config):
@@ -242,33 +245,24 @@ def _generation(state: State, mesh, params: dict, swap_every, cfg: Config):
     p = cfg.population
     # Every `swap_every` generations each population takes the other's current best.
     swapped = (g > 0) & (g % swap_every == 0)
-    ref_gait = jnp.where(swapped, state.best_gait, state.ref_gait)
-    ref_material = jnp.where(swapped, state.best_material, state.ref_material)
+    ref_gait = jnp.where(swapped, state.gait.best, state.ref_gait)
+    ref_material = jnp.where(swapped, state.material.best, state.ref_material)
+    gait_ga, material_ga, ga_params = strategies(cfg, params)
+    key, key_gait, key_material = jax.random.split(jax.random.wrap_key_data(state.key), 3)
+    gaits, _ = gait_ga.ask(key_gait, state.gait, ga_params)
+    materials, _ = material_ga.ask(key_material, state.material, ga_params)
 
     # One batch: P gaits with the reference material, then P materials with the reference gait.
-    gaits = jnp.concatenate([state.gaits, jnp.broadcast_to(ref_gait, state.gaits.shape)])
-    materials = jnp.concatenate(
-        [jnp.broadcast_to(ref_material, state.materials.shape), state.materials])
+    batch_gaits = jnp.concatenate([gaits, jnp.broadcast_to(ref_gait, gaits.shape)])
+    batch_materials = jnp.concatenate([jnp.broadcast_to(ref_material, materials.shape),
+                                       materials])
     pairs = jnp.broadcast_to(state.pairs, (2 * p,) + state.pairs.shape)
-    centroid, failed = schemes.simulate_gaits(mesh, pairs, gaits, materials, cfg.steps, cfg.sim)
+    centroid, failed = schemes.simulate_gaits(mesh, pairs, batch_gaits, batch_materials,
+                                              cfg.steps, cfg.sim)
     fitness = ops.sanitize_fitness(jax.vmap(getattr(fitnesslib, cfg.fitness))(centroid, failed))
-    gait_fitness, material_fitness = fitness[:p], fitness[p:]
-    best_gait, best_gait_fitness = schemes.best_of(state.gaits, gait_fitness)
-    best_material, best_material_fitness = schemes.best_of(state.materials, material_fitness)
-
-    key, key_gait, key_material = jax.random.split(jax.random.wrap_key_data(state.key), 3)
-    lower, upper = _bounds(cfg)
-    m_lower, m_upper = jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER)
-    mutate_gait, cross = schemes.gait_ops(lower, upper, cfg.boundary)
-    mutate_material, _ = schemes.gait_ops(m_lower, m_upper, cfg.boundary)
-    rate, scale = params["mutation_rate"], params["mutation_scale"]
-    common = dict(num_elites=cfg.num_elites, crossover=cross,
-                  crossover_rate=params["crossover_rate"], selection=cfg.selection,
-                  tournament_size=cfg.tournament_size)
-    next_gaits = ops.breed(key_gait, state.gaits, gait_fitness, **common,
-                           mutate=lambda k, x: mutate_gait(k, x, rate, scale))
-    next_materials = ops.breed(key_material, state.materials, material_fitness, **common,
-                               mutate=lambda k, x: mutate_material(k, x, rate, scale))
+    gait_state = gait_ga.tell(key_gait, gaits, fitness[:p], state.gait, ga_params)
+    material_state = material_ga.tell(key_material, materials, fitness[p:], state.material,
+                                      ga_params)
 
     evaluations = state.evaluations + 2 * p
     new_state = dataclasses.replace(
@@ -276,33 +270,29 @@ def _generation(state: State, mesh, params: dict, swap_every, cfg: Config):
         key=jax.random.key_data(key),
         generation=g + 1,
         evaluations=evaluations,
-        gaits=next_gaits,
-        materials=next_materials,
-        gait_fitness=gait_fitness,
-        material_fitness=material_fitness,
-        best_gait=best_gait,
-        best_gait_fitness=best_gait_fitness,
-        best_material=best_material,
-        best_material_fitness=best_material_fitness,
+        gait=gait_state,
+        material=material_state,
         ref_gait=ref_gait,
         ref_material=ref_material,
     )
+    lower, upper = _bounds(cfg)
     metrics = {
         "generation": g,
         "swapped": swapped,
         "stage": state.stage,
         "num_tets": jnp.sum(mesh.tet_mask).astype(jnp.int32),
         **schemes.population_stats(fitness, ""),
-        **schemes.population_stats(gait_fitness, "gait_"),
-        **schemes.population_stats(material_fitness, "material_"),
-        "gait_fitness": gait_fitness,
-        "material_fitness": material_fitness,
-        "best_gait": best_gait,
-        "best_material": best_material,
+        **schemes.population_stats(gait_state.fitness, "gait_"),
+        **schemes.population_stats(material_state.fitness, "material_"),
+        "gait_fitness": gait_state.fitness,
+        "material_fitness": material_state.fitness,
+        "best_gait": gait_state.best,
+        "best_material": material_state.best,
         "ref_gait": ref_gait,
         "ref_material": ref_material,
-        "gait_diversity": ops.mean_pairwise_distance(state.gaits, lower, upper),
-        "material_diversity": ops.mean_pairwise_distance(state.materials, m_lower, m_upper),
+        "gait_diversity": ops.mean_pairwise_distance(gaits, lower, upper),
+        "material_diversity": ops.mean_pairwise_distance(
+            materials, jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER)),
         "evaluations": evaluations,
     }
     return new_state, metrics
@@ -332,10 +322,12 @@ def _refine(state: State, mesh, learning_rate, swap_every, cfg: Config):
     """
     g, r, p = state.generation, cfg.refine_elites, cfg.population
     swapped = (g > 0) & (g % swap_every == 0)
-    ref_gait = jnp.where(swapped, state.best_gait, state.ref_gait)
-    ref_material = jnp.where(swapped, state.best_material, state.ref_material)
-    gaits = jnp.concatenate([state.gaits[:r], jnp.broadcast_to(ref_gait, (r,) + ref_gait.shape)])
-    materials = jnp.concatenate([jnp.broadcast_to(ref_material, (r, 4)), state.materials[:r]])
+    ref_gait = jnp.where(swapped, state.gait.best, state.ref_gait)
+    ref_material = jnp.where(swapped, state.material.best, state.ref_material)
+    gaits = jnp.concatenate([state.gait.population[:r],
+                             jnp.broadcast_to(ref_gait, (r,) + ref_gait.shape)])
+    materials = jnp.concatenate([jnp.broadcast_to(ref_material, (r, 4)),
+                                 state.material.population[:r]])
     is_gait = jnp.arange(2 * r) < r
     lower, upper = _bounds(cfg)
     new_gaits, new_materials, history = gradient.refine_elites(
@@ -346,8 +338,10 @@ def _refine(state: State, mesh, learning_rate, swap_every, cfg: Config):
         config=dataclasses.replace(cfg.sim, smooth_wave=True), train=gradient.TRAINABLE,
         train_mask={"gait": is_gait, "material": ~is_gait}, bounds=(lower, upper),
         objective=cfg.fitness)
-    state = dataclasses.replace(state, gaits=state.gaits.at[p - r:].set(new_gaits[:r]),
-                                materials=state.materials.at[p - r:].set(new_materials[r:]))
+    gait = state.gait._replace(population=state.gait.population.at[p - r:].set(new_gaits[:r]))
+    material = state.material._replace(
+        population=state.material.population.at[p - r:].set(new_materials[r:]))
+    state = dataclasses.replace(state, gait=gait, material=material)
     metrics = {"refined": jnp.bool_(True), "refine_start": history["distance"][:, 0],
                "refine_best": history["best"],
                "refine_rollouts": jnp.int32(2 * r * (cfg.refine_steps + 1))}
@@ -435,10 +429,10 @@ def run_generation(state: State, config: Config):
 def best(state: State, config: Config) -> dict:
     """The best robot of the last evaluation, printable and exportable (host): the better of
     (best gait, reference material) and (reference gait, best material)."""
-    gait_wins = float(state.best_gait_fitness) >= float(state.best_material_fitness)
-    gait = state.best_gait if gait_wins else state.ref_gait
-    material = state.ref_material if gait_wins else state.best_material
-    fit = state.best_gait_fitness if gait_wins else state.best_material_fitness
+    gait_wins = float(state.gait.best_fitness) >= float(state.material.best_fitness)
+    gait = state.gait.best if gait_wins else state.ref_gait
+    material = state.ref_material if gait_wins else state.material.best
+    fit = state.gait.best_fitness if gait_wins else state.material.best_fitness
     return {
         "scheme": "gait_material",
         "generation": int(state.generation),

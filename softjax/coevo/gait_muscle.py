@@ -41,7 +41,7 @@ from softjax import gait as gaitlib
 from softjax import mesh as meshlib
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
-from softjax.coevo import schemes
+from softjax.coevo import schemes, strategy
 
 NUM_MUSCLES = 10
 FIRST = ("gait", "attachments")
@@ -118,26 +118,17 @@ class State:
         key: `u32[2]` key data.
         generation: `i32[]` generations done.
         evaluations: `i32[]` rollouts done.
-        gaits: `f32[P, M, 3]` (period, phase, duty), the gaits to evaluate next.
-        attachments: `i32[P, M, 2]` vertex pairs, the attachments to evaluate next.
-        gait_fitness, attachment_fitness: `f32[P]`, fitness of each population's last
-            evaluation (-inf before its first).
-        best_gait, best_attachment: the best of each population's last evaluation.
-        best_gait_fitness, best_attachment_fitness: `f32[]`.
+        gait: the gaits' GA (`strategy.GAState`): `population` `f32[P, M, 3]` (period,
+            phase, duty) to evaluate next, the fitness and best of its last evaluation.
+        attachment: the attachments' GA: `population` `i32[P, M, 2]` vertex pairs.
         ref_gait, ref_attachment: the references the other population is evaluated with.
     """
 
     key: jax.Array
     generation: jax.Array
     evaluations: jax.Array
-    gaits: jax.Array
-    attachments: jax.Array
-    gait_fitness: jax.Array
-    attachment_fitness: jax.Array
-    best_gait: jax.Array
-    best_gait_fitness: jax.Array
-    best_attachment: jax.Array
-    best_attachment_fitness: jax.Array
+    gait: strategy.GAState
+    attachment: strategy.GAState
     ref_gait: jax.Array
     ref_attachment: jax.Array
 
@@ -192,22 +183,38 @@ def init(key, config: Config) -> State:
     if config.attachment_init == "initial":
         attachments = attachments.at[0].set(b.initial)
     ref_gait = gaitlib.peristaltic(b.mesh, b.initial)
-    minus_inf = jnp.full(config.population, -jnp.inf, jnp.float32)
     return State(
         key=jax.random.key_data(key_run),
         generation=jnp.int32(0),
         evaluations=jnp.int32(0),
-        gaits=gaits,
-        attachments=attachments,
-        gait_fitness=minus_inf,
-        attachment_fitness=minus_inf,
-        best_gait=ref_gait,
-        best_gait_fitness=jnp.float32(-jnp.inf),
-        best_attachment=b.initial,
-        best_attachment_fitness=jnp.float32(-jnp.inf),
+        gait=strategy.init_state(gaits, best=ref_gait),
+        attachment=strategy.init_state(attachments, best=b.initial),
         ref_gait=ref_gait,
         ref_attachment=b.initial,
     )
+
+
+def strategies(b: Body, cfg: Config, params: dict):
+    """`(gait GA, its GAParams, attachment GA, its GAParams)`: per-locus mutation and
+    two-point crossover on each; a mutated attachment end walks to a neighbouring surface
+    vertex or jumps to any (`attachment_mutation`)."""
+    lower, upper = _bounds(cfg)
+    cross = lambda k, x, y: ops.two_point_crossover(k, x, y)[0]
+    common = dict(num_elites=cfg.num_elites, crossover=cross, selection=cfg.selection,
+                  tournament_size=cfg.tournament_size)
+    gait_ga = strategy.GA(mutate=lambda k, x, p: ops.gaussian_mutation(
+        k, x, lower, upper, p.mutation_rate, p.mutation_scale, cfg.boundary), **common)
+    if cfg.attachment_mutation == "neighbour":
+        mutate = lambda k, x, p: ops.neighbour_mutation(k, x, p.mutation_rate, b.neighbours,
+                                                        b.num_neighbours)
+    else:
+        mutate = lambda k, x, p: ops.candidate_mutation(k, x, p.mutation_rate, b.surface)
+    attachment_ga = strategy.GA(mutate=mutate, **common)
+    gait_params = strategy.GAParams(params["crossover_rate"], params["mutation_rate"],
+                                    params["mutation_scale"])
+    attachment_params = strategy.GAParams(params["crossover_rate"],
+                                          params["attachment_mutation_rate"], jnp.float32(0))
+    return gait_ga, gait_params, attachment_ga, attachment_params
 
 
 def _generation(state: State, b: Body, params: dict, cfg: Config):
@@ -217,79 +224,56 @@ def _generation(state: State, b: Body, params: dict, cfg: Config):
     # See-saw: at a switch, the population that has been evolving hands its current best
     # to the other as the fixed reference.
     switched = (g > 0) & (g % cfg.switch_every == 0)
-    ref_gait = jnp.where(switched & ~evolve_gait, state.best_gait, state.ref_gait)
-    ref_attachment = jnp.where(switched & evolve_gait, state.best_attachment,
+    ref_gait = jnp.where(switched & ~evolve_gait, state.gait.best, state.ref_gait)
+    ref_attachment = jnp.where(switched & evolve_gait, state.attachment.best,
                                state.ref_attachment)
+    gait_ga, gait_params, attachment_ga, attachment_params = strategies(b, cfg, params)
+    key, key_gait, key_attach = jax.random.split(jax.random.wrap_key_data(state.key), 3)
+    gaits, _ = gait_ga.ask(key_gait, state.gait, gait_params)
+    attachments, _ = attachment_ga.ask(key_attach, state.attachment, attachment_params)
 
     # Evaluate: the evolving population against the other's reference, in one batch.
-    pairs = jnp.where(evolve_gait, ref_attachment[None], state.attachments)
-    gaits = jnp.where(evolve_gait, state.gaits, ref_gait[None])
+    pairs = jnp.where(evolve_gait, ref_attachment[None], attachments)
+    evaluated_gaits = jnp.where(evolve_gait, gaits, ref_gait[None])
     material = physics.Material.best_guess().as_array()
     materials = jnp.broadcast_to(material, (cfg.population, material.shape[-1]))
-    centroid, failed = schemes.simulate_gaits(b.mesh, pairs, gaits, materials, cfg.steps,
-                                              cfg.sim)
-    score = jax.vmap(getattr(fitnesslib, cfg.fitness))(centroid, failed)
-    fitness = ops.sanitize_fitness(score)
+    centroid, failed = schemes.simulate_gaits(b.mesh, pairs, evaluated_gaits, materials,
+                                              cfg.steps, cfg.sim)
+    fitness = ops.sanitize_fitness(jax.vmap(getattr(fitnesslib, cfg.fitness))(centroid, failed))
 
-    gait_fitness = jnp.where(evolve_gait, fitness, state.gait_fitness)
-    attachment_fitness = jnp.where(evolve_gait, state.attachment_fitness, fitness)
-    top_gait, top_gait_fitness = schemes.best_of(state.gaits, fitness)
-    top_attachment, top_attachment_fitness = schemes.best_of(state.attachments, fitness)
-    best_gait = jnp.where(evolve_gait, top_gait, state.best_gait)
-    best_gait_fitness = jnp.where(evolve_gait, top_gait_fitness, state.best_gait_fitness)
-    best_attachment = jnp.where(evolve_gait, state.best_attachment, top_attachment)
-    best_attachment_fitness = jnp.where(evolve_gait, state.best_attachment_fitness,
-                                        top_attachment_fitness)
-
-    # Breed both (cheap beside the rollouts) and keep the offspring of the evolving one.
-    key, key_gait, key_attach = jax.random.split(jax.random.wrap_key_data(state.key), 3)
-    lower, upper = _bounds(cfg)
-    mutate_gait, cross = schemes.gait_ops(lower, upper, cfg.boundary)
-    if cfg.attachment_mutation == "neighbour":
-        mutate_attachment = lambda k, x: ops.neighbour_mutation(
-            k, x, params["attachment_mutation_rate"], b.neighbours, b.num_neighbours)
-    else:
-        mutate_attachment = lambda k, x: ops.candidate_mutation(
-            k, x, params["attachment_mutation_rate"], b.surface)
-    common = dict(num_elites=cfg.num_elites, crossover=cross,
-                  crossover_rate=params["crossover_rate"], selection=cfg.selection,
-                  tournament_size=cfg.tournament_size)
-    bred_gaits = ops.breed(
-        key_gait, state.gaits, fitness, **common,
-        mutate=lambda k, x: mutate_gait(k, x, params["mutation_rate"], params["mutation_scale"]))
-    bred_attachments = ops.breed(key_attach, state.attachments, fitness, **common,
-                                 mutate=mutate_attachment)
+    # Tell both (breeding is cheap beside the rollouts); keep the evolving one's.
+    told_gait = gait_ga.tell(key_gait, gaits, fitness, state.gait, gait_params)
+    told_attachment = attachment_ga.tell(key_attach, attachments, fitness, state.attachment,
+                                         attachment_params)
+    pick = lambda keep_new: lambda new, old: jnp.where(keep_new, new, old)
+    gait_state = jax.tree.map(pick(evolve_gait), told_gait, state.gait)
+    attachment_state = jax.tree.map(pick(~evolve_gait), told_attachment, state.attachment)
 
     evaluations = state.evaluations + cfg.population
     new_state = State(
         key=jax.random.key_data(key),
         generation=g + 1,
         evaluations=evaluations,
-        gaits=jnp.where(evolve_gait, bred_gaits, state.gaits),
-        attachments=jnp.where(evolve_gait, state.attachments, bred_attachments),
-        gait_fitness=gait_fitness,
-        attachment_fitness=attachment_fitness,
-        best_gait=best_gait,
-        best_gait_fitness=best_gait_fitness,
-        best_attachment=best_attachment,
-        best_attachment_fitness=best_attachment_fitness,
+        gait=gait_state,
+        attachment=attachment_state,
         ref_gait=ref_gait,
         ref_attachment=ref_attachment,
     )
-    positions = b.mesh.vertices[state.attachments]  # [P, M, 2, 3] rest positions, m
+    lower, upper = _bounds(cfg)
+    positions = b.mesh.vertices[attachments]  # [P, M, 2, 3] rest positions, m
     metrics = {
         "generation": g,
         "evolving": evolving,
         "switched": switched,
         "fitness": fitness,
         **schemes.population_stats(fitness, ""),
-        **schemes.population_stats(gait_fitness, "gait_"),
-        **schemes.population_stats(attachment_fitness, "attachment_"),
-        "best_gait": best_gait,
-        "best_attachment": best_attachment,
+        **schemes.population_stats(gait_state.fitness, "gait_"),
+        **schemes.population_stats(attachment_state.fitness, "attachment_"),
+        "best_gait": gait_state.best,
+        "best_attachment": attachment_state.best,
         "ref_gait": ref_gait,
         "ref_attachment": ref_attachment,
-        "gait_diversity": ops.mean_pairwise_distance(state.gaits, lower, upper),
+        "gait_diversity": ops.mean_pairwise_distance(gaits, lower, upper),
         "attachment_diversity": ops.mean_pairwise_distance(positions),
         "evaluations": evaluations,
     }
@@ -330,10 +314,10 @@ def best(state: State, config: Config) -> dict:
     else:
         evolving = FIRST[int(evolving_at(int(state.generation) - 1, config))]
         if evolving == "gait":
-            gait, pairs, fit = state.best_gait, state.ref_attachment, state.best_gait_fitness
+            gait, pairs, fit = state.gait.best, state.ref_attachment, state.gait.best_fitness
         else:
-            gait, pairs, fit = (state.ref_gait, state.best_attachment,
-                                state.best_attachment_fitness)
+            gait, pairs, fit = (state.ref_gait, state.attachment.best,
+                                state.attachment.best_fitness)
     return {
         "scheme": "gait_muscle",
         "generation": int(state.generation),

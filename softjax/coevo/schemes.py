@@ -1,19 +1,19 @@
 """Machinery shared by the three co-design schemes (`gait_muscle`, `gait_material`,
-`developmental`): the registry entry type, the static/dynamic split of a config, host-side
-timing, population statistics, the gait operators and the batched gait evaluation.
+`developmental`): the registry entry (`Scheme`, `Robot`, `Plots`), the static/dynamic split
+of a config, host-side timing, population statistics and the batched gait evaluation.
 
-Each scheme is evosax-style ask/evaluate/tell with all state in one pytree:
+Each scheme keeps all its state in one pytree of arrays and breeds with the GA of
+`strategy` (init / ask / tell):
 
-* `init(key, config) -> state`: the populations, their last fitness, the key data, the
-  generation counter, the reference individuals and the schedule position. The state holds
-  plain arrays only (key data, not key objects), so it checkpoints as it is, and resuming
-  from a saved state reproduces the unbroken run.
-* `make_generation(config) -> generation`, `generation(state) -> (state, metrics)`: one
-  generation: evaluate the current populations in one vmapped `physics.simulate` call,
-  record the metrics, breed the next populations. It is jit-compiled once per static
-  part of the config (and, for gait-material, per mesh resolution) and reused: configs
-  that differ only in dynamic fields (rates, scales: `Config.DYNAMIC`) share the
-  compiled function.
+* `init(key, config) -> state`: the populations' GA states, the key data, the generation
+  counter, the reference individuals and the schedule position. The state holds plain
+  arrays only (key data, not key objects), so it checkpoints as it is, and resuming from a
+  saved state reproduces the unbroken run.
+* `make_generation(config) -> generation`, `generation(state) -> (state, metrics)`: ask each
+  population, evaluate what it asked in one batched rollout, tell each its fitness. It is
+  jit-compiled once per static part of the config (and, for gait-material, per mesh
+  resolution) and reused: configs that differ only in dynamic fields (rates, scales:
+  `Config.DYNAMIC`) share the compiled function.
 * `run_generation(state, config) -> (state, metrics)`: the host wrapper that the app calls:
   schedule switches that change array shapes (a new mesh resolution) happen here, and the
   wall time of the jitted call is added to the metrics as `wall_seconds`.
@@ -32,7 +32,6 @@ import numpy as np
 
 from softjax import gait as gaitlib
 from softjax import physics, sharding
-from softjax.coevo import operators as ops
 
 GAIT_SIM = physics.SimConfig(substeps=32, muscle_force=1.0)
 """The gait schemes' simulator settings: 32 substeps, 1 N muscles. A muscle pulls on single
@@ -206,22 +205,7 @@ def population_stats(fitness, prefix: str) -> dict:
     }
 
 
-def best_of(population, fitness):
-    """The best genome of a population and its fitness (failed last, ties to lower index)."""
-    i = ops.rank_order(fitness)[0]
-    return jax.tree.map(lambda x: x[i], population), ops.sanitize_fitness(fitness)[i]
-
-
 # -------------------------------------------------------------------- gaits
-def gait_ops(lower, upper, boundary: str):
-    """`(mutate(key, gait, rate, scale), crossover)` for real-valued genomes in bounds."""
-
-    def mutate(key, genome, rate, scale):
-        return ops.gaussian_mutation(key, genome, lower, upper, rate, scale, boundary)
-
-    return mutate, ops.two_point_crossover
-
-
 def simulate_gaits(mesh, pairs, gaits, materials, num_steps: int, sim: physics.SimConfig):
     """Roll out a batch of muscle-driven robots on one mesh in one vmapped call.
 

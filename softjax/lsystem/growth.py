@@ -1099,17 +1099,12 @@ def _finalize(state, cap: Capacity, space: _Space) -> Grown:
 
 
 # -------------------------------------------------------------------- public API
-TRACES = {"grow": 0, "trajectory": 0}
-"""How often each compiled function was traced (tests use it to prove nothing recompiles)."""
-
-
 def _rules(genome):
     genome = genome.astype(jnp.int32)
     return genome[:, 0], genome[:, 1:]
 
 
 def _grow_impl(genome, iterations, capacity: Capacity, seed_edge: float):
-    TRACES["grow"] += 1
     space = _Space(capacity, seed_edge)
     ops, labels = _rules(genome)
     min_edge = np.float32(MIN_EDGE * seed_edge)
@@ -1120,7 +1115,6 @@ def _grow_impl(genome, iterations, capacity: Capacity, seed_edge: float):
 
 
 def _trajectory_impl(genome, iterations: int, capacity: Capacity, seed_edge: float):
-    TRACES["trajectory"] += 1
     space = _Space(capacity, seed_edge)
     ops, labels = _rules(genome)
     min_edge = np.float32(MIN_EDGE * seed_edge)
