@@ -35,6 +35,8 @@ def compile_cache(tmp_path_factory) -> Path:
     docstring); returns its folder, which the app's subprocesses are given too."""
     path = session_cache_dir(tmp_path_factory)
     path.mkdir(parents=True, exist_ok=True)
+    if os.environ.get("SOFTJAX_TEST_NO_CACHE") == "1":  # to measure what the cache saves
+        return path
     jax.config.update("jax_compilation_cache_dir", str(path))
     # the solver's programs take seconds to compile; tiny ones are not worth a file
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

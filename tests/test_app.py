@@ -10,6 +10,7 @@ run of each scheme compiles.
 import dataclasses
 import hashlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -44,10 +45,12 @@ def app_command(*overrides, cache):
     return [sys.executable, "-m", "experiments.main", *flags, f"compile_cache={cache}", *rest]
 
 
-def run_app(*overrides, cache, timeout=900, check=True):
-    """`python -m experiments.main *overrides`; returns the CompletedProcess."""
+def run_app(*overrides, cache, timeout=900, check=True, env=None):
+    """`python -m experiments.main *overrides` (with `env` added to the environment);
+    returns the CompletedProcess."""
     cmd = app_command(*overrides, cache=cache)
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+                          env=None if env is None else {**os.environ, **env})
     if check and proc.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout}\n"
                              f"{proc.stderr}")
@@ -201,14 +204,18 @@ def test_smoke_run_writes_every_output(smoke_run, name):
     ("scheme.population=many", "could not be converted to Integer"),
     ("mesh.resolution=ultra", "Invalid value 'ultra'"),
 ])
-def test_bad_config_fails_at_start_up(tmp_path, compile_cache, override, message):
-    started = time.perf_counter()
+def test_bad_config_fails_at_start_up(tmp_path, override, message):
+    # A cache of its own that keeps every compilation, however small: after the failed
+    # start it must hold none, so nothing was compiled before the error.
+    cache = tmp_path / "cache"
     proc = run_app("preset=smoke", override, f"hydra.run.dir={tmp_path / 'run'}",
-                   cache=compile_cache, check=False)
+                   cache=cache, check=False,
+                   env={"JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+                        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"})
     assert proc.returncode != 0
     assert message in proc.stderr + proc.stdout
     assert not (tmp_path / "run" / "metrics.jsonl").exists()
-    assert time.perf_counter() - started < 120  # no compilation happened
+    assert not cache.exists() or not any(cache.iterdir())
 
 
 # -------------------------------------------------------------------- checkpoints

@@ -137,7 +137,8 @@ def test_sag_does_not_depend_on_the_mesh():
     assert fine == pytest.approx(coarse, rel=0.1)
 
 
-@pytest.mark.parametrize("solver", ["auto", "hybrid"])
+# hybrid differs from auto only in the rows a colouring missed (none here): -m slow
+@pytest.mark.parametrize("solver", ["auto", pytest.param("hybrid", marks=pytest.mark.slow)])
 def test_sag_agrees_with_four_times_the_substeps(solver):
     # float64: at 4x the substeps float32 round-off makes a resting body jitter (measured).
     # "hybrid" here colours the mesh in jit (another colouring, another sweep order).
@@ -442,6 +443,7 @@ def _different_bodies():
                       colour_shapes=colours) for b in bodies])
 
 
+@pytest.mark.slow  # the coloured twin of the next test, which the developmental scheme runs
 def test_different_bodies_as_one_disjoint_mesh_equal_vmap():
     meshes = _different_bodies()
     cycle = physics.StiffnessCycle(period=40.0, low=0.8)
@@ -485,6 +487,7 @@ def test_a_failing_body_of_a_disjoint_mesh_fails_alone():
                                   np.asarray(good.centroid)[keep])
 
 
+@pytest.mark.slow  # tests/test_gradient.py checks every gait parameter, phase included
 def test_gradient_wrt_smooth_phase_matches_finite_differences():
     with jax.enable_x64(True):
         _check_phase_gradient()

@@ -422,17 +422,15 @@ def test_registry_best_is_printable(runs, name):
 
 
 # ------------------------------------------------------------------ slow scientific runs
-RESULTS = pathlib.Path(__file__).resolve().parents[1] / "RESULTS.md"
+# The slow runs' tables go to outputs/slow_tests/ (ignored by git), one file per test, for a
+# person to carry into RESULTS.md with its context; a test never edits the tracked docs.
+SLOW_RESULTS = pathlib.Path(__file__).resolve().parents[1] / "outputs" / "slow_tests"
 
 
 def _write_result(title: str, lines: list[str]):
-    text = RESULTS.read_text() if RESULTS.exists() else "# Results\n"
-    marker = f"\n## {title}\n"
-    if marker in text:  # replace the section of an earlier run
-        head, _, rest = text.partition(marker)
-        tail = rest[rest.find("\n## ") :] if "\n## " in rest else ""
-        text = head + tail
-    RESULTS.write_text(text.rstrip("\n") + "\n" + marker + "\n".join(lines) + "\n")
+    SLOW_RESULTS.mkdir(parents=True, exist_ok=True)
+    name = "".join(c if c.isalnum() else "_" for c in title.lower()).strip("_")
+    (SLOW_RESULTS / f"{name}.md").write_text(f"## {title}\n" + "\n".join(lines) + "\n")
 
 
 @pytest.mark.slow
@@ -521,7 +519,10 @@ def test_developmental_trajectory_fitness_is_the_max_over_stages():
     assert int(m_along["evaluations"]) == 4 * int(m_final["evaluations"])
 
 
-@pytest.mark.parametrize("solver", ["auto", pytest.param("hybrid", marks=pytest.mark.slow)])
+# -m slow: tests/test_physics.py shows the cycle on a block, the app's developmental smoke
+# run on grown bodies
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["auto", "hybrid"])
 def test_stiffness_cycle_visibly_changes_a_grown_body(solver):
     # The developmental scheme's only actuation: at 80 % stiffness the grown body (Table 2,
     # coloured and simulated exactly as the scheme evaluates it) is softer, so it sits lower
