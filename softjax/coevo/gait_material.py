@@ -114,16 +114,11 @@ class Config:
     sim: physics.SimConfig = SIM
 
     def __post_init__(self):
-        schemes.check_positive_int("population", self.population, 2)
+        schemes.check_gait_ga(self, FITNESSES)
         schemes.check_positive_int("generations", self.generations)
         schemes.check_positive_int("swap_every", self.swap_every)
-        schemes.check_positive_int("steps", self.steps)
         schemes.check_positive_int("resolution_every", self.resolution_every)
-        schemes.check_positive_int("tournament_size", self.tournament_size)
         schemes.check_choice("end_resolution", self.end_resolution, meshlib.RESOLUTIONS)
-        schemes.check_choice("boundary", self.boundary, ("clip", "reflect"))
-        schemes.check_choice("selection", self.selection, ("tournament", "roulette"))
-        schemes.check_choice("fitness", self.fitness, FITNESSES)
         schemes.check_choice("refine", self.refine, REFINES)
         schemes.check_positive_int("refine_every", self.refine_every)
         schemes.check_positive_int("refine_steps", self.refine_steps)
@@ -142,12 +137,6 @@ class Config:
                 and 0 <= self.refine_window <= self.steps):
             raise ValueError(f"refine_window must be an int in [0, steps={self.steps}] (0: "
                              f"exact gradient), got {self.refine_window!r}")
-        for name in ("mutation_rate", "crossover_rate"):
-            schemes.check_range(name, getattr(self, name), 0.0, 1.0)
-        schemes.check_range("mutation_scale", self.mutation_scale, 0.0, np.inf)
-        if not 0 <= self.num_elites < self.population:
-            raise ValueError(f"num_elites must be in [0, population), got {self.num_elites}")
-        gaitlib.check_bounds(self.period_min, self.period_max, self.duty_min, self.duty_max)
         self.schedule  # noqa: B018 -- validates end_resolution with num_switches
 
     @property

@@ -88,25 +88,15 @@ class Config:
     sim: physics.SimConfig = SIM
 
     def __post_init__(self):
-        schemes.check_positive_int("population", self.population, 2)
+        schemes.check_gait_ga(self, FITNESSES)
         schemes.check_positive_int("generations_each", self.generations_each)
         schemes.check_positive_int("switch_every", self.switch_every)
-        schemes.check_positive_int("steps", self.steps)
-        schemes.check_positive_int("tournament_size", self.tournament_size)
         schemes.check_choice("first", self.first, FIRST)
         schemes.check_choice("resolution", self.resolution, meshlib.RESOLUTIONS)
-        schemes.check_choice("boundary", self.boundary, ("clip", "reflect"))
         schemes.check_choice("attachment_mutation", self.attachment_mutation,
                              ATTACHMENT_MUTATIONS)
         schemes.check_choice("attachment_init", self.attachment_init, ATTACHMENT_INITS)
-        schemes.check_choice("selection", self.selection, ("tournament", "roulette"))
-        schemes.check_choice("fitness", self.fitness, FITNESSES)
-        for name in ("mutation_rate", "crossover_rate", "attachment_mutation_rate"):
-            schemes.check_range(name, getattr(self, name), 0.0, 1.0)
-        schemes.check_range("mutation_scale", self.mutation_scale, 0.0, np.inf)
-        if not 0 <= self.num_elites < self.population:
-            raise ValueError(f"num_elites must be in [0, population), got {self.num_elites}")
-        gaitlib.check_bounds(self.period_min, self.period_max, self.duty_min, self.duty_max)
+        schemes.check_range("attachment_mutation_rate", self.attachment_mutation_rate, 0.0, 1.0)
 
 
 @jax.tree_util.register_dataclass

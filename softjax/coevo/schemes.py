@@ -168,6 +168,25 @@ def check_positive_int(name: str, value, minimum: int = 1):
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
 
 
+def check_gait_ga(config, fitnesses) -> None:
+    """Validate the fields the two gait schemes share: the GA's (population, elites,
+    selection, rates, boundary), the rollout's (`steps`, `fitness` in `fitnesses`) and the
+    gait bounds. Raises a ValueError naming the field."""
+    check_positive_int("population", config.population, 2)
+    check_positive_int("steps", config.steps)
+    check_positive_int("tournament_size", config.tournament_size)
+    check_choice("boundary", config.boundary, ("clip", "reflect"))
+    check_choice("selection", config.selection, ("tournament", "roulette"))
+    check_choice("fitness", config.fitness, fitnesses)
+    for name in ("mutation_rate", "crossover_rate"):
+        check_range(name, getattr(config, name), 0.0, 1.0)
+    check_range("mutation_scale", config.mutation_scale, 0.0, np.inf)
+    if not 0 <= config.num_elites < config.population:
+        raise ValueError(f"num_elites must be in [0, population), got {config.num_elites}")
+    gaitlib.check_bounds(config.period_min, config.period_max, config.duty_min,
+                         config.duty_max)
+
+
 # -------------------------------------------------------------------- keys and timing
 def key_data(key) -> jax.Array:
     """Raw `uint32` key data of a typed or raw key (what the state stores)."""
