@@ -214,19 +214,10 @@ def init(key, config: Config) -> State:
 
 
 def strategies(cfg: Config, params: dict):
-    """`(gait GA, material GA, GAParams)`: per-locus Gaussian mutation within the bounds
-    and two-point crossover on both, with one set of rates."""
-    def ga(lower, upper):
-        return strategy.GA(
-            num_elites=cfg.num_elites, selection=cfg.selection,
-            tournament_size=cfg.tournament_size,
-            crossover=lambda k, x, y: ops.two_point_crossover(k, x, y)[0],
-            mutate=lambda k, x, p: ops.gaussian_mutation(k, x, lower, upper, p.mutation_rate,
-                                                         p.mutation_scale, cfg.boundary))
-
-    params = strategy.GAParams(params["crossover_rate"], params["mutation_rate"],
-                               params["mutation_scale"])
-    return ga(*_bounds(cfg)), ga(jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER)), params
+    """`(gait GA, material GA, GAParams)`: `schemes.real_ga` on both, one set of rates."""
+    return (schemes.real_ga(cfg, *_bounds(cfg)),
+            schemes.real_ga(cfg, jnp.asarray(MATERIAL_LOWER), jnp.asarray(MATERIAL_UPPER)),
+            schemes.ga_params(params))
 
 
 def _generation(state: State, mesh, params: dict, swap_every, cfg: Config):

@@ -185,26 +185,18 @@ def init(key, config: Config) -> State:
 
 
 def strategies(b: Body, cfg: Config, params: dict):
-    """`(gait GA, its GAParams, attachment GA, its GAParams)`: per-locus mutation and
-    two-point crossover on each; a mutated attachment end walks to a neighbouring surface
-    vertex or jumps to any (`attachment_mutation`)."""
-    lower, upper = _bounds(cfg)
-    cross = lambda k, x, y: ops.two_point_crossover(k, x, y)[0]
-    common = dict(num_elites=cfg.num_elites, crossover=cross, selection=cfg.selection,
-                  tournament_size=cfg.tournament_size)
-    gait_ga = strategy.GA(mutate=lambda k, x, p: ops.gaussian_mutation(
-        k, x, lower, upper, p.mutation_rate, p.mutation_scale, cfg.boundary), **common)
+    """`(gait GA, its GAParams, attachment GA, its GAParams)`: `schemes.real_ga` on the
+    gaits; the attachments cross over the same way, and a mutated end walks to a
+    neighbouring surface vertex or jumps to any (`attachment_mutation`)."""
+    gait_ga = schemes.real_ga(cfg, *_bounds(cfg))
     if cfg.attachment_mutation == "neighbour":
         mutate = lambda k, x, p: ops.neighbour_mutation(k, x, p.mutation_rate, b.neighbours,
                                                         b.num_neighbours)
     else:
         mutate = lambda k, x, p: ops.candidate_mutation(k, x, p.mutation_rate, b.surface)
-    attachment_ga = strategy.GA(mutate=mutate, **common)
-    gait_params = strategy.GAParams(params["crossover_rate"], params["mutation_rate"],
-                                    params["mutation_scale"])
-    attachment_params = strategy.GAParams(params["crossover_rate"],
-                                          params["attachment_mutation_rate"], jnp.float32(0))
-    return gait_ga, gait_params, attachment_ga, attachment_params
+    attachment_ga = dataclasses.replace(gait_ga, mutate=mutate)
+    return (gait_ga, schemes.ga_params(params), attachment_ga,
+            schemes.ga_params(params, mutation_rate="attachment_mutation_rate"))
 
 
 def _generation(state: State, b: Body, params: dict, cfg: Config):

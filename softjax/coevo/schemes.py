@@ -32,6 +32,8 @@ import numpy as np
 
 from softjax import gait as gaitlib
 from softjax import physics, sharding
+from softjax.coevo import operators as ops
+from softjax.coevo import strategy
 
 GAIT_SIM = physics.SimConfig(substeps=32, muscle_force=1.0)
 """The gait schemes' simulator settings: 32 substeps, 1 N muscles. A muscle pulls on single
@@ -185,6 +187,26 @@ def check_gait_ga(config, fitnesses) -> None:
         raise ValueError(f"num_elites must be in [0, population), got {config.num_elites}")
     gaitlib.check_bounds(config.period_min, config.period_max, config.duty_min,
                          config.duty_max)
+
+
+def real_ga(config, lower, upper):
+    """The gait schemes' GA over a real genome within `(lower, upper)`: per-locus Gaussian
+    mutation (reflected or clipped, `config.boundary`), two-point crossover, the config's
+    elites and selection. Another genome swaps in its own `mutate`
+    (`dataclasses.replace`)."""
+    return strategy.GA(
+        num_elites=config.num_elites, selection=config.selection,
+        tournament_size=config.tournament_size,
+        crossover=lambda k, x, y: ops.two_point_crossover(k, x, y)[0],
+        mutate=lambda k, x, p: ops.gaussian_mutation(k, x, lower, upper, p.mutation_rate,
+                                                     p.mutation_scale, config.boundary))
+
+
+def ga_params(params: dict, mutation_rate: str = "mutation_rate") -> strategy.GAParams:
+    """`GAParams` from a generation's traced dynamic fields (`dynamic_part`), the mutation
+    rate read from the field `mutation_rate`."""
+    return strategy.GAParams(params["crossover_rate"], params[mutation_rate],
+                             params["mutation_scale"])
 
 
 # -------------------------------------------------------------------- keys and timing
