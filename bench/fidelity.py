@@ -19,6 +19,7 @@ round-off alone makes a resting body jitter (measured), which is not what is ask
     python -m bench.fidelity              # 4 to 128 substeps, writes BENCHMARKS.md
     python -m bench.fidelity --quick      # 8 to 64 substeps (what BENCHMARKS.md holds now)
     python -m bench.fidelity --only motion   # one table, printed only
+    python -m bench.fidelity --substeps 8,16,24,32,64,96   # these counts
 """
 
 from __future__ import annotations
@@ -295,8 +296,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="8 to 64 substeps")
     parser.add_argument("--only", choices=("sag", "cantilever", "motion", "cost"))
+    parser.add_argument("--substeps", help="comma-separated counts, e.g. 12,24,48,96")
     args = parser.parse_args(argv)
     substeps = QUICK_SUBSTEPS if args.quick else SUBSTEPS
+    if args.substeps:
+        substeps = tuple(int(n) for n in args.substeps.split(","))
+        if not substeps or min(substeps) < 1:
+            raise SystemExit(f"--substeps wants positive counts, got {args.substeps!r}")
     start = time.time()
     sag = sag_rows(substeps) if args.only in (None, "sag") else []
     cant = cantilever_rows(substeps) if args.only in (None, "cantilever") else []
@@ -306,7 +312,8 @@ def main(argv=None):
     print(text)
     if args.only:
         return
-    flag = " --quick" if args.quick else ""
+    flag = (f" --substeps {args.substeps}" if args.substeps
+            else " --quick" if args.quick else "")
     header = (f"Measured {date.today().isoformat()} on {machine()} ({versions()}), "
               f"`python -m bench.fidelity{flag}`, {time.time() - start:.0f} s.\n\n")
     write_section("BENCHMARKS.md", "Fidelity", header + text)

@@ -120,8 +120,10 @@ def test_gradients_match_central_finite_differences_for_every_parameter():
     assert not failed and value > 0
     assert value == pytest.approx(simulated(GAIT, MATERIAL), rel=1e-9)
     # Contact makes the distance piecewise smooth, so steps large enough to straddle a kink
-    # (> ~1e-3 relative) disagree; in float64 a 1e-5 relative step stays on one piece.
-    rel = 1e-5
+    # disagree: muscle 0's period gives 0.30, 0.78, 1.00 and 1.30 (x 1e-5) at relative steps
+    # 1e-3, 1e-4, 1e-5 and 1e-6 (the gradient: 1.30). In float64 a 1e-6 step stays on one
+    # piece and keeps 9 digits of the difference.
+    rel = 1e-6
     for i, j in np.ndindex(GAIT.shape):
         eps = rel * (GAIT[i, j] if j < 2 else 1.0)
         e = np.zeros_like(GAIT)

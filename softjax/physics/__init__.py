@@ -1,8 +1,8 @@
 """XPBD simulation of tetrahedral soft bodies: pure functions, jit-compiled and vmappable.
 
-A continuum material (stable neo-Hookean constraints per tet, Macklin & Müller 2021)
+A continuum material (compressible neo-Hookean constraints per tet, each zero at rest)
 integrated with XPBD (Macklin, Müller, Chentanez 2016) in small substeps (Macklin et al.
-2019), projected by graph-coloured Gauss-Seidel, with implicit Kelvin-Voigt damping once a
+2019), projected by graph-coloured Gauss-Seidel, with each body's deformation damped once a
 frame. One module per stage, in the style of MJX's `_src`:
 
 * `types`: the pytrees (`Material`, `Muscles`, `StiffnessCycle`, `SimConfig`, `Model`,
@@ -29,7 +29,7 @@ from softjax.physics.layout import (
     simulate_population,
     volume,
 )
-from softjax.physics.material import moduli, neo_hookean_parameters, young_modulus
+from softjax.physics.material import moduli, young_modulus
 from softjax.physics.solver import step
 from softjax.physics.types import (
     MATERIAL_BOUNDS,
@@ -46,7 +46,7 @@ from softjax.physics.types import (
 __all__ = [
     "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "SOLVERS", "Material", "Model", "Muscles",
     "Rollout", "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union",
-    "init", "moduli", "neo_hookean_parameters", "population_batch", "simulate",
+    "init", "moduli", "population_batch", "simulate",
     "simulate_bodies", "simulate_population", "smooth_square_wave", "square_wave", "step",
     "volume", "young_modulus",
 ]

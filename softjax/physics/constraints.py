@@ -1,15 +1,21 @@
-"""The material's constraints: two per tet, from the stable neo-Hookean energy.
+"""The material's constraints: two per tet, from a compressible neo-Hookean energy.
 
-For a tet with rest edge matrix `D_m` and deformation gradient `F = D_s D_m^-1`
-(Macklin & Müller 2021, *A Constraint-based Formulation of Stable Neo-Hookean Materials*):
+For a tet with rest edges `d0_k`, current edges `d_k` (from vertex 0) and deformation
+gradient `F = D_s D_m^-1`, `J = det F`, `Ibar = J^(-2/3) tr F^T F`:
 
-* deviatoric `C_D = sqrt(tr F^T F)`, compliance `1 / (mu V0)`;
-* hydrostatic `C_H = det F - gamma`, `gamma = 1 + mu / lam`, compliance `1 / (lam V0)`.
+* isochoric `C_D = sqrt(Ibar - 3)`, compliance `1 / (mu V0)`;
+* volumetric `C_H = J - 1`, compliance `1 / (K V0)`.
 
-Their energies sum to `V0 psi` with `psi` the stable neo-Hookean density, a continuum
-material: the same body meshed finer is the same body. The two constraints of a tet are
-solved together (a 2 x 2 system per tet) with XPBD's compliance. Every array is
-`[rows, ..., P]`, the population innermost.
+Their energies sum to `V0 psi`, `psi = mu/2 (Ibar - 3) + K/2 (J - 1)^2` (the compressible
+neo-Hookean of Bonet & Wood), a continuum material: the same body meshed finer is the same
+body, and linearised at rest it is linear elasticity of shear modulus `mu` and bulk modulus
+`K`. Both constraints are zero at rest, so a resting tet carries no multipliers: the
+stable neo-Hookean split (Macklin & Müller 2021), whose two constraints pull against each
+other at rest, made one XPBD pass per substep unstable for tets stiff against their mass
+(docs/physics.md). `Ibar - 3` and `J - 1` are formed from the displacements of the edges,
+not as differences of numbers near 3 and 1, so float32 keeps them to a few ulps of the
+strain. The two constraints of a tet are solved together (a 2 x 2 system per tet) with
+XPBD's compliance. Every array is `[rows, ..., P]`, the population innermost.
 """
 
 from __future__ import annotations
@@ -36,6 +42,12 @@ def rest_inverse(vertices, tets):
     return jnp.linalg.inv(dm)
 
 
+def rest_edges(vertices, tets):
+    """Each tet's rest edges from its vertex 0, `[T, k, i]` (edge k, component i)."""
+    p = vertices[tets]
+    return p[:, 1:] - p[:, :1]
+
+
 def rest_metric(vertices, tets):
     """Each tet's `Q = D_m^-1 D_m^-T` `[T, 3, 3]` and `1 / det D_m` `[T]`: with them
     `tr F^T F = sum_kl Q_kl (d_k . d_l)` and `det F = det D_s / det D_m` for the current edge
@@ -47,30 +59,54 @@ def rest_metric(vertices, tets):
     return dmi @ jnp.swapaxes(dmi, 1, 2), jnp.where(ok, 1.0 / jnp.where(ok, det, 1.0), 0.0)
 
 
-def tet_terms(model: Model, x, idx, gamma):
+# Below this volume ratio a tet's isochoric term stops following J (it is undefined at J <= 0);
+# the volumetric constraint alone then pushes the tet back out.
+J_MIN = 0.05
+
+
+def tet_terms(model: Model, x, idx):
     """The constraint values `c` `[W, 2, P]` and their gradients `g` `[W, 2, 4, 3, P]` for
-    the tet rows `idx`; `gamma` `[P]` is the hydrostatic rest offset."""
+    the tet rows `idx`."""
     t = model.mesh.tets[idx]
     p = x[t]  # [W, 4, 3, P]
     d = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
-    q = model.rest_metric[idx]  # [W, k, l]
-    dot = lambda a, b: jnp.sum(d[:, a] * d[:, b], 1)  # [W, P]
-    ic = (q[:, 0, 0, None] * dot(0, 0) + q[:, 1, 1, None] * dot(1, 1)
-          + q[:, 2, 2, None] * dot(2, 2) + 2.0 * (q[:, 0, 1, None] * dot(0, 1)
-                                                  + q[:, 0, 2, None] * dot(0, 2)
-                                                  + q[:, 1, 2, None] * dot(1, 2)))
-    cd = jnp.sqrt(jnp.maximum(ic, 0.0) + 1e-12)
-    # d C_D / d d_k = sum_l Q_kl d_l / C_D
-    gd = jnp.sum(q[:, :, :, None, None] * d[:, None], 2) / cd[:, None, None]  # [W, k, i, P]
-    # d det F / d d_k: the cross product of the other two edges, over det D_m
+    d0 = model.rest_edges[idx][..., None]  # [W, k, i, 1]
+    u = d - d0
+    q = model.rest_metric[idx][:, :, :, None, None]  # [W, k, l, 1, 1]
+    qd = jnp.sum(q * d[:, None], 2)  # sum_l Q_kl d_l, [W, k, i, P]
+    # tr F^T F - 3 = sum_kl Q_kl (d_k . d_l - d0_k . d0_l) = sum_kl Q_kl (u_k . d_l + d0_k . u_l)
+    ic3 = jnp.sum(u * (qd + jnp.sum(q * d0[:, None], 2)), (1, 2))  # [W, P]
+    # d J / d d_k: the cross product of the other two edges, over det D_m
     c12, c20, c01 = cross(d[:, 1], d[:, 2]), cross(d[:, 2], d[:, 0]), cross(d[:, 0], d[:, 1])
-    inv = model.rest_det_inverse[idx][:, None, None]
-    gh = jnp.stack([c12, c20, c01], 1) * inv[:, None]  # [W, k, i, P]
-    det = jnp.sum(d[:, 0] * c12, 1) * inv[:, 0]  # [W, P]
-    g = jnp.stack([gd, gh], 1)  # [W, 2, 3, 3, P]
+    inv = model.rest_det_inverse[idx][:, None]  # [W, 1]
+    gj = jnp.stack([c12, c20, c01], 1) * inv[:, None, None]  # [W, k, i, P]
+    # J - 1, one edge at a time: det(u0, d1, d2) + det(d0_0, u1, d2) + det(d0_0, d0_1, u2)
+    a0, b0 = d0[:, 0], d0[:, 1]
+    j1 = (jnp.sum(u[:, 0] * c12, 1) + jnp.sum(a0 * cross(u[:, 1], d[:, 2]), 1)
+          + jnp.sum(a0 * cross(b0, u[:, 2]), 1)) * inv  # [W, P]
+    ok = j1 > J_MIN - 1.0
+    jc = jnp.maximum(1.0 + j1, J_MIN)
+    j23 = jnp.cbrt(jc) ** 2
+    # J^(2/3) - 1 = (J^2 - 1) / (J^(4/3) + J^(2/3) + 1), without cancellation near J = 1
+    j23m1 = jnp.where(ok, j1 * (2.0 + j1) / (j23 * j23 + j23 + 1.0), j23 - 1.0)
+    ibar3 = (ic3 - 3.0 * j23m1) / j23  # Ibar - 3 >= 0
+    cd = jnp.sqrt(jnp.maximum(ibar3, 0.0) + 1e-20)
+    # d Ibar = J^(-2/3) d tr F^T F - 2/3 J^(-5/3) tr F^T F d J (J held where clamped)
+    dj = jnp.where(ok, (2.0 / 3.0) * (ic3 + 3.0) / (j23 * jc), 0.0)
+    gd = (2.0 * qd / j23[:, None, None] - dj[:, None, None] * gj) / (2.0 * cd[:, None, None])
+    g = jnp.stack([gd, gj], 1)  # [W, 2, 3, 3, P]
     g = jnp.concatenate([-jnp.sum(g, 2, keepdims=True), g], 2)  # [W, 2, 4, 3, P]
-    c = jnp.stack([cd, det - gamma[None]], 1)  # [W, 2, P]
-    return t, c, g
+    return t, jnp.stack([cd, j1], 1), g
+
+
+def energy_density(f):
+    """`(Ibar - 3) / 2` and `(J - 1)^2 / 2` of deformation gradients `f` `[..., 3, 3]`: the
+    energy per unit volume is `mu` times the first plus `K` times the second (the reference
+    for the constraints above, `physics.statics`)."""
+    j = jnp.linalg.det(f)
+    jc = jnp.maximum(j, J_MIN)
+    ibar = jnp.sum(f * f, (-2, -1)) / jnp.cbrt(jc) ** 2
+    return (ibar - 3.0) / 2.0, (j - 1.0) ** 2 / 2.0
 
 
 def displacement(model: Model, t, g, lam):

@@ -16,7 +16,7 @@ import numpy as np
 
 from softjax.mesh.colouring import uncoloured_rows, with_colouring
 from softjax.mesh.tetmesh import TetMesh
-from softjax.physics.constraints import rest_metric
+from softjax.physics.constraints import rest_edges, rest_metric
 from softjax.physics.solver import step
 from softjax.physics.types import (
     MATERIAL_BOUNDS,
@@ -140,6 +140,7 @@ def init(
     jacobi_count = rows_at_vertex(mesh.tets, jacobi_rows.astype(dtype), num_v)
     metric, det_inverse = rest_metric(x, mesh.tets)
     model = Model(mesh=mesh, inv_mass=inv_mass, mass=mass, rest_volume=vol,
+                  rest_edges=rest_edges(x, mesh.tets).astype(dtype),
                   rest_metric=metric.astype(dtype), rest_det_inverse=det_inverse.astype(dtype),
                   tie_count=rows_at_vertex(mesh.ties, mesh.tie_mask.astype(dtype), num_v),
                   jacobi_rows=jacobi_rows, jacobi_count=jacobi_count,

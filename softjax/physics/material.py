@@ -28,14 +28,3 @@ def moduli(stretching_stiffness, volume_stiffness, config: SimConfig):
     mu = young_modulus(stretching_stiffness, config) / (2.0 * (1.0 + nu))
     bulk = young_modulus(volume_stiffness, config) / (3.0 * (1.0 - 2.0 * nu))
     return mu, bulk
-
-
-def neo_hookean_parameters(stretching_stiffness, volume_stiffness, config: SimConfig):
-    """`(mu, lam)` of the stable neo-Hookean energy
-    `psi = mu / 2 (tr F^T F - 3) + lam / 2 (det F - 1 - mu / lam)^2` (Macklin & Müller 2021).
-
-    Linearised at rest this energy is linear elasticity with shear modulus `mu` and Lamé
-    `lam - mu`; so `lam = K - 2 mu / 3 + mu = K + mu / 3` gives the asked-for bulk modulus
-    `K` (and is positive for any pair of stiffnesses)."""
-    mu, bulk = moduli(stretching_stiffness, volume_stiffness, config)
-    return mu, bulk + mu / 3.0

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from softjax.physics import actuation, constraints, contact, damping
-from softjax.physics.material import neo_hookean_parameters
+from softjax.physics.material import moduli
 from softjax.physics.types import Model, SimState
 
 
@@ -47,10 +47,9 @@ class Parameters:
 
     def __init__(self, model: Model, factor):
         cfg, mat = model.config, model.material
-        self.mu, self.lam = neo_hookean_parameters(mat.stretching_stiffness * factor,
-                                                   mat.volume_stiffness * factor, cfg)
-        self.gamma = 1.0 + self.mu / self.lam  # [P]
-        self.moduli = jnp.stack([self.mu, self.lam], 0)  # [2, P]
+        self.mu, self.bulk = moduli(mat.stretching_stiffness * factor,
+                                    mat.volume_stiffness * factor, cfg)  # [P]
+        self.moduli = jnp.stack([self.mu, self.bulk], 0)  # [2, P]
 
     def stiffness(self, model: Model, idx, h):
         """Stiffness times `V0 h^2` of tet rows `idx`, `[W, 2, P]` (the position pass)."""
@@ -61,7 +60,7 @@ def position_rows(model: Model, params: Parameters, h):
     """The position pass's row update: the tets' XPBD step towards their constraints."""
 
     def update(x, idx, valid):
-        t, c, g = constraints.tet_terms(model, x, idx, params.gamma)
+        t, c, g = constraints.tet_terms(model, x, idx)
         dlam = constraints.multiplier_step(model, t, g, c, params.stiffness(model, idx, h),
                                            valid)
         return t, constraints.displacement(model, t, g, dlam)

@@ -1,7 +1,7 @@
 """The static equilibrium of a body on the ground, solved directly: the reference the solver
 is tested against.
 
-`rest_shape` minimises the body's elastic energy (the same stable neo-Hookean energy the
+`rest_shape` minimises the body's elastic energy (the same neo-Hookean energy the
 solver's constraints carry) plus its potential energy in gravity, with the vertices on the
 ground held in place (`base="stuck"`, what static friction does to a resting body) or free to
 slide along it (`base="sliding"`, the free column of `rho g H / 2E`). It uses no time
@@ -16,15 +16,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from softjax.mesh.tetmesh import TetMesh
-from softjax.physics.constraints import rest_inverse
-from softjax.physics.material import neo_hookean_parameters
+from softjax.physics.constraints import energy_density, rest_inverse
+from softjax.physics.material import moduli
 from softjax.physics.types import Material, SimConfig
 
 
 def elastic_energy(mesh: TetMesh, material: Material, config: SimConfig, positions):
-    """The stable neo-Hookean energy of the real tets at `positions` `[V, 3]`, J."""
-    mu, lam = neo_hookean_parameters(material.stretching_stiffness,
-                                     material.volume_stiffness, config)
+    """The neo-Hookean energy of the real tets at `positions` `[V, 3]`, J."""
+    mu, bulk = moduli(material.stretching_stiffness, material.volume_stiffness, config)
     rest = jnp.asarray(mesh.vertices, positions.dtype)
     p0 = rest[mesh.tets]
     vol = jnp.linalg.det(p0[:, 1:] - p0[:, :1]) / 6.0
@@ -32,7 +31,8 @@ def elastic_energy(mesh: TetMesh, material: Material, config: SimConfig, positio
     p = positions[mesh.tets]
     ds = jnp.swapaxes(p[:, 1:] - p[:, :1], 1, 2)
     f = ds @ dmi
-    psi = mu / 2 * (jnp.sum(f * f, (1, 2)) - 3) + lam / 2 * (jnp.linalg.det(f) - 1 - mu / lam) ** 2
+    isochoric, volumetric = energy_density(f)
+    psi = mu * isochoric + bulk * volumetric
     return jnp.sum(jnp.where(mesh.tet_mask, vol * psi, 0.0))
 
 

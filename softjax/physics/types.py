@@ -184,7 +184,7 @@ class SimConfig:
     """
 
     dt: float = 1.0 / 60.0
-    substeps: int = 16
+    substeps: int = 24
     gravity: float = 9.81
     density: float = 1000.0
     muscle_force: float = 2.5
@@ -244,6 +244,7 @@ class Model:
     inv_mass: Float[Array, " V"]
     mass: Float[Array, " V"]
     rest_volume: Float[Array, " T"]
+    rest_edges: Float[Array, "T 3 3"]  # each tet's rest edges from its vertex 0, [T, k, i]
     rest_metric: Float[Array, "T 3 3"]  # D_m^-1 D_m^-T of each tet's rest edge matrix
     rest_det_inverse: Float[Array, " T"]  # 1 / det D_m (0 for padded rows)
     tie_count: Float[Array, " V"]
