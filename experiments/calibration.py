@@ -1,16 +1,18 @@
 """Is an evolved gait the robot's or the solver's? Evolve under one simulator setting, then
-replay the best robot alone at that setting and at finer time steps.
+replay the best robot alone at that setting and at 2x and 4x its substeps.
 
     python -m experiments.calibration --scheme gait_material --settings 8:2.5 16:1.0
+    python -m experiments.calibration --scheme developmental --settings 24:1 --seeds 0 1 2
 
 Each setting is `substeps:muscle_force` (developmental bodies have no muscles: the force is
 ignored there). The gait schemes' evolution is their slow RESULTS test
 (`tests/test_schemes.py`): gait_muscle population 16, 2 x 20 generations, see-saw every 10;
 gait_material population 12, 30 generations, swap every 10; 400 steps on the low
-caterpillar, seed 1. developmental's is the app's quick preset (population 8, 8 generations,
-6 growth iterations, 64 tets, 800 steps). A setting can be trusted when the evolved distance
-survives the finer steps (RESULTS.md, "Which setting gives converged gaits"). One JSON line
-per setting goes to stdout, and a markdown table row per setting at the end.
+caterpillar. developmental's is the app's quick preset (population 8, 8 generations, 6
+growth iterations, 64 tets, 800 steps). A setting can be trusted when the evolved distance
+survives the finer steps: the fidelity goal is 80 % of it at 4x the substeps (RESULTS.md,
+"Which setting gives converged gaits"). One JSON line per setting and seed goes to stdout,
+and a markdown table row for each at the end.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from experiments import robots
 from softjax import physics
 from softjax.coevo import SCHEMES, developmental, gait_material, gait_muscle
 
-REPLAY_SUBSTEPS = (32, 64)
+REPLAY_FACTORS = (2, 4)  # replays at these multiples of the setting's substeps
 
 
 # The slow RESULTS test's run of each scheme, under a given SimConfig.
@@ -57,10 +59,13 @@ def parse_setting(text: str) -> tuple[int, float]:
             f"a setting is substeps:muscle_force (e.g. 16:1.0), got {text!r}") from None
 
 
-def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool = False,
+def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | None = None,
               seed: int = 1) -> dict:
-    """Evolve scheme `name` at one setting and replay its best at finer steps."""
+    """Evolve scheme `name` at one setting and replay its best at finer steps;
+    `fail_on_inversion=None` keeps the scheme's own flag."""
     base = SCHEMES[name].Config().sim
+    if fail_on_inversion is None:
+        fail_on_inversion = base.fail_on_inversion
     sim = dataclasses.replace(base, substeps=substeps, muscle_force=force,
                               fail_on_inversion=fail_on_inversion)
     config = slow_test_config(name, sim)
@@ -68,26 +73,27 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool = 
     state, history = SCHEMES[name].run(jax.random.key(seed), config)
     wall = time.perf_counter() - start
     robot = robots.best_robot(name, SCHEMES[name].best(state, config), config)
-    row = {"scheme": name, "substeps": substeps, "muscle_force": force,
+    row = {"scheme": name, "seed": seed, "substeps": substeps, "muscle_force": force,
            "fail_on_inversion": fail_on_inversion, "wall_s": round(wall, 1),
            "best_gen0": float(history[0]["best"]),
            "best_evolved": max(float(m["best"]) for m in history)}
     out, fit = robots.rollout(robot)
     row["replayed"] = fit
     row["replayed_failed"] = bool(out.failed)
-    for n in REPLAY_SUBSTEPS:
+    for k in REPLAY_FACTORS:
         finer = dataclasses.replace(robot, sim=dataclasses.replace(
-            robot.sim, substeps=n, fail_on_inversion=False))
-        row[f"at_{n}"] = robots.rollout(finer)[1]
+            robot.sim, substeps=k * substeps, fail_on_inversion=False))
+        row[f"at_{k}x"] = robots.rollout(finer)[1]
     return row
 
 
 def table_row(row: dict) -> str:
     flag = "on" if row["fail_on_inversion"] else "off"
     replay = f"{row['replayed']:.3f}" + (" (failed)" if row["replayed_failed"] else "")
-    finer = " | ".join(f"{row[f'at_{n}']:.3f}" for n in REPLAY_SUBSTEPS)
-    return (f"| {row['substeps']} | {row['muscle_force']:g} N | {flag} | {row['wall_s']:.0f} | "
-            f"{row['best_gen0']:.4f} | {row['best_evolved']:.3f} | {replay} | {finer} |")
+    finer = " | ".join(f"{row[f'at_{k}x']:.3f}" for k in REPLAY_FACTORS)
+    return (f"| {row['seed']} | {row['substeps']} | {row['muscle_force']:g} N | {flag} | "
+            f"{row['wall_s']:.0f} | {row['best_gen0']:.4f} | {row['best_evolved']:.3f} | "
+            f"{replay} | {finer} |")
 
 
 def main(argv=None):
@@ -95,18 +101,21 @@ def main(argv=None):
     parser.add_argument("--scheme", default="gait_material", choices=tuple(SLOW_TEST_RUNS))
     parser.add_argument("--settings", nargs="+", type=parse_setting,
                         default=[(8, 2.5), (16, 1.0)])
-    parser.add_argument("--fail-on-inversion", action="store_true")
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--fail-on-inversion", choices=("on", "off"),
+                        help="fail bodies with an inverted tet (default: the scheme's own)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1])
     args = parser.parse_args(argv)
     rows = []
     for substeps, force in args.settings:
-        row = calibrate(args.scheme, substeps, force, args.fail_on_inversion, args.seed)
-        print(json.dumps(row), flush=True)
-        rows.append(row)
-    print("| substeps | muscle force | fail_on_inversion | evolution wall s | best, gen. 0 (m) "
-          "| best evolved (m) | same robot replayed alone (m) | "
-          + " | ".join(f"at {n} substeps" for n in REPLAY_SUBSTEPS) + " |")
-    print("|---:|---:|---|---:|---:|---:|---:|" + "---:|" * len(REPLAY_SUBSTEPS))
+        for seed in args.seeds:
+            flag = None if args.fail_on_inversion is None else args.fail_on_inversion == "on"
+            row = calibrate(args.scheme, substeps, force, flag, seed)
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    print("| seed | substeps | muscle force | fail_on_inversion | evolution wall s "
+          "| best, gen. 0 (m) | best evolved (m) | same robot replayed alone (m) | "
+          + " | ".join(f"at {k}x the substeps" for k in REPLAY_FACTORS) + " |")
+    print("|---:|---:|---:|---|---:|---:|---:|---:|" + "---:|" * len(REPLAY_FACTORS))
     for row in rows:
         print(table_row(row))
 
