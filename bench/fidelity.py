@@ -20,6 +20,11 @@ round-off alone makes a resting body jitter (measured), which is not what is ask
     python -m bench.fidelity --quick      # 8 to 64 substeps (what BENCHMARKS.md holds now)
     python -m bench.fidelity --only motion   # one table, printed only
     python -m bench.fidelity --substeps 8,16,24,32,64,96   # these counts
+    python -m bench.fidelity --rows outputs/fidelity.jsonl   # keep rows; rerun resumes
+
+A long run compiles hundreds of rollouts; the compilation cache is cleared after each row
+(a run once died of LLVM's "Cannot allocate memory" with every executable kept). With
+`--rows`, each finished row is appended to the file and a rerun skips the rows it holds.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import time
 from datetime import date
 
@@ -51,6 +57,34 @@ from softjax.physics import layout, statics  # noqa: E402
 
 SUBSTEPS = (4, 8, 16, 32, 64, 128)
 QUICK_SUBSTEPS = (8, 16, 32, 64)
+
+
+class Rows:
+    """Finished rows, kept in a JSON-lines file (or nowhere) so that a rerun resumes."""
+
+    def __init__(self, path=None):
+        self.path, self.rows = path, []
+        if path and os.path.exists(path):
+            with open(path) as f:
+                self.rows = [json.loads(line) for line in f if line.strip()]
+
+    def get(self, table, key, needed):
+        """The stored row of `table` named `key` holding every field in `needed`, or None."""
+        for row in reversed(self.rows):
+            if row["table"] == table and row["key"] == key and all(k in row for k in needed):
+                return row
+        return None
+
+    def add(self, table, key, row):
+        row = {"table": table, "key": key, **row}
+        print(json.dumps(row), flush=True)
+        self.rows.append(row)
+        if self.path:
+            os.makedirs(os.path.dirname(self.path) or ".", exist_ok=True)
+            with open(self.path, "a") as f:
+                f.write(json.dumps(row) + "\n")
+        jax.clear_caches()
+        return row
 
 
 def f64(mesh):
@@ -93,11 +127,15 @@ SAG_BODIES = {  # name: (cubes per side x, y, z, cell m)
 }
 
 
-def sag_rows(substeps, frames=300):
+def sag_rows(substeps, store, frames=300):
     rows = []
     for name, (nx, ny, nz, cell) in SAG_BODIES.items():
         mesh, height = box(nx, ny, nz, cell=cell), nz * cell
         for s in (1.0, 0.8):
+            needed = [f"{solver}_{n}" for solver in ("auto", "hybrid") for n in substeps]
+            if (done := store.get("sag", f"{name} {s}", needed)) is not None:
+                rows.append(done)
+                continue
             material = physics.Material(s, s, 0.8, 1.0)
             cfg = physics.SimConfig()
             row = {"body": name, "stiffness": s, "tets": int(mesh.num_tets),
@@ -112,16 +150,19 @@ def sag_rows(substeps, frames=300):
                     r = rollout(m, material, frames, physics.SimConfig(substeps=n),
                                 record_every=10)
                     row[f"{solver}_{n}"] = float(np.mean(height_loss(r.frames[-10:], height)))
-            print(json.dumps(row), flush=True)
-            rows.append(row)
+            rows.append(store.add("sag", f"{name} {s}", row))
     return rows
 
 
 # ------------------------------------------------------------------ cantilever
-def cantilever_rows(substeps, frames=300):
+def cantilever_rows(substeps, store, frames=300):
     """A 0.2 x 0.05 x 0.05 m beam at stiffness 1, clamped at x = 0, in no ground."""
     rows = []
     for cell in (0.025, 0.0125):
+        needed = [f"auto_{n}" for n in substeps] if cell == 0.025 else []
+        if (done := store.get("cantilever", str(cell), needed)) is not None:
+            rows.append(done)
+            continue
         n = round(0.05 / cell)
         mesh = box(round(0.2 / cell), n, n, cell=cell)
         mesh = dataclasses.replace(mesh, vertices=mesh.vertices - jnp.array(
@@ -143,8 +184,7 @@ def cantilever_rows(substeps, frames=300):
                             record_every=10, pinned=jnp.asarray(pinned))
                 drop = x[tip, 2][None] - np.asarray(r.frames)[-10:, tip, 2]
                 row[f"auto_{n}"] = float(np.mean(drop))
-        print(json.dumps(row), flush=True)
-        rows.append(row)
+        rows.append(store.add("cantilever", str(cell), row))
     return rows
 
 
@@ -183,9 +223,13 @@ def robots():
     return out
 
 
-def motion_rows(substeps):
+def motion_rows(substeps, store):
     rows = []
     for name, mesh, material, muscles, cycle, steps, cfg in robots():
+        needed = [f"{k}_{n}" for k in ("d", "v", "failed") for n in substeps]
+        if (done := store.get("motion", name, needed)) is not None:
+            rows.append(done)
+            continue
         row = {"robot": name, "default_substeps": cfg.substeps}
         m = f64(mesh)
         if cycle is not None:
@@ -203,8 +247,7 @@ def motion_rows(substeps):
             rest = np.linalg.det(p0[:, 1:] - p0[:, :1]) / 6.0
             row[f"v_{n}"] = float((vol / rest).min())
             row[f"failed_{n}"] = bool(r.failed)
-        print(json.dumps(row), flush=True)
-        rows.append(row)
+        rows.append(store.add("motion", name, row))
     return rows
 
 
@@ -297,6 +340,7 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="8 to 64 substeps")
     parser.add_argument("--only", choices=("sag", "cantilever", "motion", "cost"))
     parser.add_argument("--substeps", help="comma-separated counts, e.g. 12,24,48,96")
+    parser.add_argument("--rows", help="a JSON-lines file that keeps finished rows (resume)")
     args = parser.parse_args(argv)
     substeps = QUICK_SUBSTEPS if args.quick else SUBSTEPS
     if args.substeps:
@@ -304,9 +348,10 @@ def main(argv=None):
         if not substeps or min(substeps) < 1:
             raise SystemExit(f"--substeps wants positive counts, got {args.substeps!r}")
     start = time.time()
-    sag = sag_rows(substeps) if args.only in (None, "sag") else []
-    cant = cantilever_rows(substeps) if args.only in (None, "cantilever") else []
-    motion = motion_rows(substeps) if args.only in (None, "motion") else []
+    store = Rows(args.rows)
+    sag = sag_rows(substeps, store) if args.only in (None, "sag") else []
+    cant = cantilever_rows(substeps, store) if args.only in (None, "cantilever") else []
+    motion = motion_rows(substeps, store) if args.only in (None, "motion") else []
     cost = cost_rows(substeps) if args.only in (None, "cost") else []
     text = render(sag, cant, motion, cost, substeps)
     print(text)

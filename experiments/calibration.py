@@ -81,7 +81,7 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
     row["replayed"] = fit
     row["replayed_failed"] = bool(out.failed)
     for k in REPLAY_FACTORS:
-        finer = dataclasses.replace(robot, sim=dataclasses.replace(
+        finer = robot._replace(sim=dataclasses.replace(
             robot.sim, substeps=k * substeps, fail_on_inversion=False))
         row[f"at_{k}x"] = robots.rollout(finer)[1]
     return row
