@@ -208,6 +208,57 @@ def test_momentum_is_conserved_without_gravity_and_ground():
         assert speeds(r).mean() < np.linalg.norm(np.asarray(v0), axis=1).mean()
 
 
+def _kick(kind):
+    """A 0.3 x 0.2 x 0.2 m block (float64), its masses, and an initial velocity: a rigid
+    motion (translation and spin), or random per vertex (mostly deformation)."""
+    mesh = block(3, 2, 2)
+    mesh = dataclasses.replace(mesh, vertices=mesh.vertices.astype(jnp.float64))
+    x = np.asarray(mesh.vertices)
+    mass = np.asarray(physics.init(mesh, physics.Material())[0].mass)
+    if kind == "rigid":
+        c = (mass[:, None] * x).sum(0) / mass.sum()
+        v0 = np.array([0.2, 0.1, -0.3]) + np.cross([0.3, -1.0, 2.0], x - c)
+    else:
+        v0 = 0.3 * np.asarray(jax.random.normal(jax.random.PRNGKey(0), x.shape, jnp.float64))
+    return mesh, mass, v0
+
+
+def _kinetic(mass, v):
+    return 0.5 * float((mass * (np.asarray(v) ** 2).sum(1)).sum())
+
+
+def test_viscosity_damps_deformation_at_a_rate_of_the_material_not_of_the_step():
+    # No gravity, no ground, no frame damping: what is left of a random kick after 0.25 s.
+    # Without viscosity only the solver's own numerical damping acts, and it depends on the
+    # step (measured: 4.4 % of the energy left at 16 substeps, 8.9 % at 64); with a viscosity
+    # of 0.5 m^2/s the material's decay dominates and the substeps agree (4.26 / 4.27 %).
+    # A rigid motion has no strain rate: the viscosity leaves it alone. Momentum is kept.
+    with jax.enable_x64(True):
+        mat = physics.Material(1.0, 1.0, 0.8, 0.0)
+        left = {}
+        for kind in ("rigid", "random"):
+            mesh, mass, v0 = _kick(kind)
+            for nu in (0.0, 0.5):
+                for n in (16, 64):
+                    cfg = physics.SimConfig(gravity=0.0, ground=False, substeps=n, viscosity=nu)
+                    r = sim(mesh, mat, 15, config=cfg, initial_velocity=v0)
+                    p0, p1 = (mass[:, None] * v0).sum(0), (mass[:, None] * np.asarray(
+                        r.velocities)).sum(0)
+                    assert np.abs(p1 - p0).max() < 1e-9 * np.abs(mass[:, None] * v0).sum()
+                    left[kind, nu, n] = _kinetic(mass, r.velocities) / _kinetic(mass, v0)
+    for n in (16, 64):
+        assert left["rigid", 0.5, n] == pytest.approx(left["rigid", 0.0, n], rel=1e-3)
+        assert left["rigid", 0.5, n] > 0.99
+    assert left["random", 0.5, 16] == pytest.approx(left["random", 0.5, 64], rel=0.05)
+    assert left["random", 0.0, 64] > 1.5 * left["random", 0.0, 16]  # the step's own damping
+
+
+def test_viscosity_does_not_move_the_rest_state():
+    plain = rest_sag(column(0.1), 1.0)
+    viscous = rest_sag(column(0.1), 1.0, physics.SimConfig(viscosity=0.5))
+    assert viscous == pytest.approx(plain, rel=0.01)
+
+
 def test_firing_muscle_pulls_its_vertices_together():
     mesh = block(4, 1, 1, cell=0.05)
     x = np.asarray(mesh.vertices)
@@ -534,6 +585,10 @@ def test_bad_input_raises_naming_the_argument():
         physics.simulate(mesh, physics.Material(), -1)
     with pytest.raises(ValueError, match="substeps"):
         physics.SimConfig(substeps=0)
+    with pytest.raises(ValueError, match="viscosity must be >= 0"):
+        physics.SimConfig(viscosity=-0.1)
+    with pytest.raises(ValueError, match="viscosity is static"):
+        physics.SimConfig(viscosity=jnp.float32(0.1))
     with pytest.raises(ValueError, match="solver"):
         physics.SimConfig(solver="newton")
     with pytest.raises(ValueError, match="initial_velocity"):

@@ -58,3 +58,36 @@ def damp_deformation(model: Model, x, v, rate, dt):
     damped = rigid + (vs - rigid) * keep
     moving = (model.inv_mass > 0).reshape(s, -1)[:, :, None, None]
     return jnp.where(moving, damped, vs).reshape(shape)
+
+
+def strain_rate_decay(model: Model, x, v, h):
+    """Velocities `[V, 3, P]` at the end of a substep of length `h` with each tet's strain rate
+    decayed: a viscosity of the material (`config.viscosity`, kinematic, m²/s).
+
+    In each tet the velocity gradient `L = D_v D_s^-1` (edges `D_s` of the positions `x`)
+    has a symmetric part `S`, the strain rate; it is taken out of the tet's corners by a
+    fraction `1 - exp(-h nu / V0^(2/3))`, a tet of size `l` losing its strain rate at
+    `nu / l^2` per second, which is Kelvin-Voigt's rate `eta k^2 / rho` for a mode `l` long
+    (`eta = rho nu`). The changes are averaged into each vertex by mass, so linear momentum is
+    kept, a rigid motion (`S = 0`) and a body at rest are untouched, and the step is stable
+    for any `h`. Tets flattened below 5 % of their rest volume are left out."""
+    nu = model.config.viscosity
+    t = model.mesh.tets
+    p = x[t]  # [T, 4, 3, P]
+    e = p[:, 1:] - p[:, :1]  # [T, k, i, P] current edges
+    u = v[t]
+    du = u[:, 1:] - u[:, :1]  # [T, k, i, P] the edges' velocities
+    c = jnp.stack([cross(e[:, 1], e[:, 2]), cross(e[:, 2], e[:, 0]), cross(e[:, 0], e[:, 1])], 1)
+    det = jnp.sum(e[:, 0] * c[:, 0], 1)  # [T, P] = 6 V
+    v0 = jnp.abs(model.rest_volume)[:, None]  # [T, 1]
+    ok = (det > 0.3 * v0) & model.mesh.tet_mask[:, None]  # 6 V > 0.05 * 6 V0
+    # L_ij = sum_k du_k,i (D_s^-1)_k,j, the rows of D_s^-1 being c_k / det
+    grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) / jnp.where(ok, det, 1.0)[
+        :, None, None]  # [T, i, j, P]
+    sym = 0.5 * (grad + jnp.swapaxes(grad, 1, 2))
+    r = p - jnp.mean(p, 1, keepdims=True)  # [T, 4, 3, P]
+    corner = jnp.sum(sym[:, None] * r[:, :, None, :, :], 3)  # S r_a, [T, 4, 3, P]
+    gamma = 1.0 - jnp.exp(-h * nu / jnp.cbrt(jnp.maximum(v0, 1e-30)) ** 2)  # [T, 1]
+    w = jnp.where(ok, gamma * v0 / 4.0, 0.0) * model.config.density  # corner mass x fraction
+    impulse = jnp.zeros_like(v).at[t].add(-w[:, None, None] * corner)
+    return v + impulse * model.inv_mass[:, None, None]

@@ -135,7 +135,7 @@ def step(model: Model, state: SimState) -> SimState:
 
     `config.substeps` substeps, each: predict (gravity and muscles), project the tets,
     hold the hanging nodes, resolve the ground with friction, take the velocity from the
-    displacement.
+    displacement and (with a viscosity) decay the tets' strain rate.
     Then, once a frame, damp each body's deformation velocity."""
     cfg = model.config
     h = cfg.dt / cfg.substeps
@@ -159,7 +159,10 @@ def step(model: Model, state: SimState) -> SimState:
             x = contact.ground_contact(model, x, x_start, model.material.friction)
         # v = (x - x_start) / h, written so that float32 rounding of positions far from the
         # origin does not leak into the velocities (a free fall at z = 10 m lost 1.4 %)
-        return x, v + (x - predicted) / h
+        v = v + (x - predicted) / h
+        if cfg.viscosity > 0:
+            v = damping.strain_rate_decay(model, x, v, h)
+        return x, v
 
     x, v = jax.lax.fori_loop(0, cfg.substeps, substep, (state.positions, state.velocities))
     v = damping.damp_deformation(model, x, v, model.material.damping * cfg.damping_rate, cfg.dt)

@@ -147,7 +147,7 @@ class StiffnessCycle:
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
-    """Simulator settings. `substeps`, `ground`, `smooth_wave`, `solver` and
+    """Simulator settings. `substeps`, `viscosity`, `ground`, `smooth_wave`, `solver` and
     `fail_on_inversion` shape the computation and are static (part of the pytree
     structure); the others are traced leaves, so a sweep over them does not recompile.
 
@@ -166,6 +166,9 @@ class SimConfig:
         poisson: Poisson's ratio of the material (at equal stretching and volume stiffness).
         damping_rate: at damping 1, the rate (1/s) at which each body's deformation
             velocity (its velocity less the rigid motion carrying its momentum) decays.
+        viscosity: the material's kinematic viscosity nu, m²/s (static): each substep a
+            tet of size l loses its strain rate at nu / l² per second
+            (`damping.strain_rate_decay`); 0 leaves it out.
         static_friction_scale: static / kinetic friction ratio.
         omega: Jacobi relaxation factor (the averaged corrections are scaled by
             `omega / n`, `n` the most tets at any of a tet's vertices).
@@ -192,6 +195,7 @@ class SimConfig:
     young_soft: float = 2.0e4
     poisson: float = 0.4
     damping_rate: float = 30.0
+    viscosity: float = 0.0
     static_friction_scale: float = 1.0
     omega: float = 1.0
     ground: bool = True
@@ -208,7 +212,11 @@ class SimConfig:
             v = getattr(self, name)
             if is_concrete_float(v) and not float(v) > 0:
                 raise ValueError(f"SimConfig.{name} must be > 0, got {v!r}")
-        for name in ("damping_rate", "muscle_force"):
+        if isinstance(self.viscosity, bool) or not isinstance(self.viscosity,
+                                                               int | float | np.floating):
+            raise ValueError("SimConfig.viscosity is static: it must be a Python float, got "
+                             f"{self.viscosity!r}")
+        for name in ("damping_rate", "muscle_force", "viscosity"):
             v = getattr(self, name)
             if is_concrete_float(v) and not float(v) >= 0:
                 raise ValueError(f"SimConfig.{name} must be >= 0, got {v!r}")
@@ -225,7 +233,7 @@ class SimConfig:
             raise ValueError(f"SimConfig.omega must be in (0, 2], got {self.omega!r}")
 
 
-STATIC_CONFIG = ("substeps", "ground", "smooth_wave", "solver", "fail_on_inversion")
+STATIC_CONFIG = ("substeps", "viscosity", "ground", "smooth_wave", "solver", "fail_on_inversion")
 jax.tree_util.register_dataclass(
     SimConfig,
     data_fields=[f.name for f in dataclasses.fields(SimConfig) if f.name not in STATIC_CONFIG],
