@@ -1,6 +1,6 @@
 """Does the physics depend on the solver's settings? Writes BENCHMARKS.md '## Fidelity'.
 
-Four tables, each against physics rather than against the solver's earlier numbers:
+Five tables, each against physics rather than against the solver's earlier numbers:
 
 * **sag**: blocks settling under their own weight, against the static equilibrium solved
   directly (`physics.statics.rest_shape`, base held by friction, and sliding) and the free
@@ -11,6 +11,7 @@ Four tables, each against physics rather than against the solver's earlier numbe
 * **motion**: the distance the reference robots travel against the substeps (the README's
   caterpillar gait; Table 2 grown 8 and 20 iterations and random grown bodies under the
   stiffness cycle), with the fewest tet volume ever reached (negative: turned inside out);
+* **viscosity**: the caterpillar robots again with a material viscosity;
 * **cost**: wall seconds per simulated second of each setting, in this run.
 
 Everything that is compared across substeps runs in float64: at 64 and more substeps float32
@@ -251,6 +252,33 @@ def motion_rows(substeps, store):
     return rows
 
 
+VISCOSITIES = (0.1, 0.5)  # m^2/s
+
+
+def viscosity_rows(substeps, store):
+    """The caterpillar robots again, with a material viscosity (`SimConfig.viscosity`)."""
+    rows = []
+    for name, mesh, material, muscles, _cycle, steps, cfg in robots():
+        if muscles is None:
+            continue
+        for nu in VISCOSITIES:
+            key = f"{name}, viscosity {nu}"
+            needed = [f"{k}_{n}" for k in ("d", "failed") for n in substeps]
+            if (done := store.get("viscosity", key, needed)) is not None:
+                rows.append(done)
+                continue
+            row = {"robot": name, "viscosity": nu}
+            for n in substeps:
+                r = rollout(f64(mesh), material, steps,
+                            dataclasses.replace(cfg, substeps=n, viscosity=nu),
+                            muscles=muscles, record_every=10)
+                c = np.asarray(r.centroid)
+                row[f"d_{n}"] = float(np.linalg.norm(c[-1, :2] - c[0, :2]))
+                row[f"failed_{n}"] = bool(r.failed)
+            rows.append(store.add("viscosity", key, row))
+    return rows
+
+
 # ------------------------------------------------------------------ cost
 def cost_rows(substeps, frames=300, population=40):
     """Wall seconds per simulated second, float32: the caterpillar gait (one body, and a
@@ -286,7 +314,7 @@ def pct(x):
     return f"{100 * x:.3f} %"
 
 
-def render(sag, cant, motion, cost, substeps) -> str:
+def render(sag, cant, motion, visc, cost, substeps) -> str:
     out = []
     cols = " | ".join(f"{n}" for n in substeps)
     out.append("### Sag under self-weight (height lost, float64, mean of the last 10 "
@@ -324,6 +352,15 @@ def render(sag, cant, motion, cost, substeps) -> str:
         vals = " | ".join(f"{100 * r[f'd_{n}']:.2f} cm ({r[f'v_{n}']:.2f})"
                           + (" failed" if r[f"failed_{n}"] else "") for n in substeps)
         out.append(f"| {r['robot']} | {r['default_substeps']} | {vals} |")
+    out.append("\n### The caterpillar robots with a material viscosity (float64)\n")
+    out.append("`SimConfig(viscosity=nu)`: each substep every tet's strain rate decays at "
+               "`nu / l^2` per second (`physics.damping.strain_rate_decay`); 600 frames.\n")
+    out.append(f"| robot | viscosity (m²/s) | {cols} |")
+    out.append("|---|---:|" + "---:|" * len(substeps))
+    for r in visc:
+        vals = " | ".join(f"{100 * r[f'd_{n}']:.2f} cm" + (" failed" if r[f"failed_{n}"] else "")
+                          for n in substeps)
+        out.append(f"| {r['robot']} | {r['viscosity']} | {vals} |")
     out.append("\n### Cost (float32, wall seconds per simulated second)\n")
     out.append("The caterpillar gait, a population of 40 sharing the mesh "
                "(`physics.simulate_population` under `softjax.compiler.jit`), 300 frames, "
@@ -338,7 +375,7 @@ def render(sag, cant, motion, cost, substeps) -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="8 to 64 substeps")
-    parser.add_argument("--only", choices=("sag", "cantilever", "motion", "cost"))
+    parser.add_argument("--only", choices=("sag", "cantilever", "motion", "viscosity", "cost"))
     parser.add_argument("--substeps", help="comma-separated counts, e.g. 12,24,48,96")
     parser.add_argument("--rows", help="a JSON-lines file that keeps finished rows (resume)")
     args = parser.parse_args(argv)
@@ -352,8 +389,9 @@ def main(argv=None):
     sag = sag_rows(substeps, store) if args.only in (None, "sag") else []
     cant = cantilever_rows(substeps, store) if args.only in (None, "cantilever") else []
     motion = motion_rows(substeps, store) if args.only in (None, "motion") else []
+    visc = viscosity_rows(substeps, store) if args.only in (None, "viscosity") else []
     cost = cost_rows(substeps) if args.only in (None, "cost") else []
-    text = render(sag, cant, motion, cost, substeps)
+    text = render(sag, cant, motion, visc, cost, substeps)
     print(text)
     if args.only:
         return

@@ -60,20 +60,22 @@ def parse_setting(text: str) -> tuple[int, float]:
 
 
 def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | None = None,
-              seed: int = 1) -> dict:
+              seed: int = 1, viscosity: float | None = None) -> dict:
     """Evolve scheme `name` at one setting and replay its best at finer steps;
-    `fail_on_inversion=None` keeps the scheme's own flag."""
+    `fail_on_inversion=None` and `viscosity=None` keep the scheme's own."""
     base = SCHEMES[name].Config().sim
     if fail_on_inversion is None:
         fail_on_inversion = base.fail_on_inversion
     sim = dataclasses.replace(base, substeps=substeps, muscle_force=force,
-                              fail_on_inversion=fail_on_inversion)
+                              fail_on_inversion=fail_on_inversion,
+                              viscosity=base.viscosity if viscosity is None else viscosity)
     config = slow_test_config(name, sim)
     start = time.perf_counter()
     state, history = SCHEMES[name].run(jax.random.key(seed), config)
     wall = time.perf_counter() - start
     robot = robots.best_robot(name, SCHEMES[name].best(state, config), config)
     row = {"scheme": name, "seed": seed, "substeps": substeps, "muscle_force": force,
+           "viscosity": sim.viscosity,
            "fail_on_inversion": fail_on_inversion, "wall_s": round(wall, 1),
            "best_gen0": float(history[0]["best"]),
            "best_evolved": max(float(m["best"]) for m in history)}
@@ -104,12 +106,14 @@ def main(argv=None):
     parser.add_argument("--fail-on-inversion", choices=("on", "off"),
                         help="fail bodies with an inverted tet (default: the scheme's own)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1])
+    parser.add_argument("--viscosity", type=float,
+                        help="SimConfig.viscosity, m^2/s (default: the scheme's own)")
     args = parser.parse_args(argv)
     rows = []
     for substeps, force in args.settings:
         for seed in args.seeds:
             flag = None if args.fail_on_inversion is None else args.fail_on_inversion == "on"
-            row = calibrate(args.scheme, substeps, force, flag, seed)
+            row = calibrate(args.scheme, substeps, force, flag, seed, args.viscosity)
             print(json.dumps(row), flush=True)
             rows.append(row)
     print("| seed | substeps | muscle force | fail_on_inversion | evolution wall s "
