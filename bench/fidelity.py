@@ -208,6 +208,9 @@ def robots():
                                    phase=(-SEGMENT % 4) * 7.5, duty=0.5)
     out.append(("caterpillar (ventral wave, 2 N)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
                 belly, None, 600, dataclasses.replace(gait_material.SIM, muscle_force=2.0)))
+    out.append(("caterpillar (ventral wave, 4 N, viscosity 0.5)", body,
+                physics.Material(1.0, 1.0, 0.8, 0.1), belly, None, 600,
+                dataclasses.replace(gait_material.SIM, muscle_force=4.0, viscosity=0.5)))
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
              ("Table 2, 20 iterations", TABLE2, 20, 1024)]
@@ -259,7 +262,7 @@ def viscosity_rows(substeps, store):
     """The caterpillar robots again, with a material viscosity (`SimConfig.viscosity`)."""
     rows = []
     for name, mesh, material, muscles, _cycle, steps, cfg in robots():
-        if muscles is None:
+        if muscles is None or cfg.viscosity > 0:
             continue
         for nu in VISCOSITIES:
             key = f"{name}, viscosity {nu}"
@@ -287,8 +290,8 @@ def cost_rows(substeps, frames=300, population=40):
 
     body = caterpillar("low")
     rows = []
-    for n in substeps:
-        cfg = dataclasses.replace(gait_material.SIM, substeps=n)
+    for n, nu in [(n, nu) for nu in (0.0, 0.5) for n in substeps]:
+        cfg = dataclasses.replace(gait_material.SIM, substeps=n, viscosity=nu)
         with jax.enable_x64(False):
             gait = readme_gait(body)
             mats = physics.Material(*(jnp.full(population, v, jnp.float32)
@@ -303,7 +306,7 @@ def cost_rows(substeps, frames=300, population=40):
                 jax.block_until_ready(run(mats, gaits))
                 times.append(time.perf_counter() - t0)
         seconds = frames * cfg.dt
-        rows.append({"substeps": n, "population": population,
+        rows.append({"substeps": n, "viscosity": nu, "population": population,
                      "wall_per_sim_s": float(np.median(times)) / seconds})
         print(json.dumps(rows[-1]), flush=True)
     return rows
@@ -365,10 +368,10 @@ def render(sag, cant, motion, visc, cost, substeps) -> str:
     out.append("The caterpillar gait, a population of 40 sharing the mesh "
                "(`physics.simulate_population` under `softjax.compiler.jit`), 300 frames, "
                "median of 3.\n")
-    out.append("| substeps | wall s per simulated s |")
-    out.append("|---:|---:|")
+    out.append("| substeps | viscosity (m²/s) | wall s per simulated s |")
+    out.append("|---:|---:|---:|")
     for r in cost:
-        out.append(f"| {r['substeps']} | {r['wall_per_sim_s']:.3f} |")
+        out.append(f"| {r['substeps']} | {r['viscosity']} | {r['wall_per_sim_s']:.3f} |")
     return "\n".join(out) + "\n"
 
 

@@ -640,12 +640,15 @@ def ventral_wave(body, force=2.0):
 def test_a_ventral_wave_crawls_and_is_converged():
     # Muscles that move a body are a feature: a travelling wave along the belly crawls the
     # caterpillar forward by more than 1 cm in 10 s, the same distance (within 15 % + 2 mm,
-    # the fidelity goal) at twice the substeps. Measured (float64): 1.28 cm at 32 substeps,
-    # 1.55 cm at 64 (BENCHMARKS.md, "Fidelity").
+    # the fidelity goal) at twice the substeps. It takes a viscous material: without one the
+    # ringing of the muscles' vertices makes the distance wander with the step (2 N: 1.3 /
+    # 1.6 / 0.8 / 1.5 cm at 32 / 64 / 96 / 128). Measured (float64, 4 N, viscosity 0.5):
+    # 8.88 / 8.42 / 8.17 cm at 32 / 64 / 128 substeps (BENCHMARKS.md, "Fidelity").
     from softjax.mesh import caterpillar
 
     body = caterpillar("low")
-    muscles, cfg = ventral_wave(body)
+    muscles, cfg = ventral_wave(body, force=4.0)
+    cfg = dataclasses.replace(cfg, viscosity=0.5)
     material = physics.Material(1.0, 1.0, 0.8, 0.1)
     runs = [sim(body, material, 600, muscles=muscles, config=dataclasses.replace(cfg, substeps=n))
             for n in (cfg.substeps, 2 * cfg.substeps)]
