@@ -600,7 +600,7 @@ def test_bad_input_raises_naming_the_argument():
 
 
 def test_caterpillar_gait_is_converged_in_the_time_step():
-    """The README's gait at the gait schemes' setting (32 substeps, 1 N) covers the same
+    """The README's gait at the gait schemes' setting (32 substeps, 1 N, viscous) covers the same
     distance at twice the substeps, with no tet turned inside out, and without muscles the
     body does not creep (BENCHMARKS.md, "Fidelity", has the distance against the
     substeps)."""

@@ -241,7 +241,7 @@ def test_smoke_run_improves_on_generation_zero(runs, gait_material_smoke, name):
     assert np.all(np.isfinite([m["best"] for m in history]))
     if name == "gait_material":
         # its mesh switches to medlow at generation 4 and every robot is scored anew there;
-        # with converged physics (32 substeps, 1 N) gen. 0's best is within one spread of
+        # with converged physics (32 substeps, 1 N, viscous) gen. 0's best is within a spread of
         # the others, so the claim is only that the run ends better than it began
         spread = 0.0
     assert last["best"] > first["best"] + spread, (name, [float(m["best"]) for m in history])
