@@ -202,15 +202,16 @@ def readme_gait(body):
 def robots():
     """The reference robots: `(name, mesh, material, muscles, cycle, steps, config)`."""
     body = caterpillar("low")
+    plain = dataclasses.replace(gait_material.SIM, viscosity=0.0)  # the viscosity table adds it
     out = [("caterpillar (README gait)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
-            readme_gait(body), None, 600, gait_material.SIM)]
+            readme_gait(body), None, 600, plain)]
     belly = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
                                    phase=(-SEGMENT % 4) * 7.5, duty=0.5)
     out.append(("caterpillar (ventral wave, 2 N)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
-                belly, None, 600, dataclasses.replace(gait_material.SIM, muscle_force=2.0)))
+                belly, None, 600, dataclasses.replace(plain, muscle_force=2.0)))
     out.append(("caterpillar (ventral wave, 4 N, viscosity 0.5)", body,
                 physics.Material(1.0, 1.0, 0.8, 0.1), belly, None, 600,
-                dataclasses.replace(gait_material.SIM, muscle_force=4.0, viscosity=0.5)))
+                dataclasses.replace(plain, muscle_force=4.0, viscosity=0.5)))
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
              ("Table 2, 20 iterations", TABLE2, 20, 1024)]
@@ -345,7 +346,8 @@ def render(sag, cant, motion, visc, cost, substeps) -> str:
         out.append(f"| {r['cell']} m | {r['tets']} | {1000 * r['euler_bernoulli']:.2f} mm | "
                    f"{1000 * r['static']:.2f} mm | {vals} |")
     out.append("\n### Distance travelled against the substeps (float64)\n")
-    out.append("The caterpillar runs its scheme's `SimConfig` (muscle force included) for 600 "
+    out.append("The caterpillar runs its scheme's `SimConfig` (muscle force included) without "
+               "its viscosity unless the row says so (the table after this one adds it) for 600 "
                "frames; grown bodies the developmental default for 800 frames under the "
                "stiffness cycle (200 frames, 100 % / 80 %). In brackets: the smallest tet "
                "volume reached over the rest volume (below 0: a tet turned inside out).\n")
