@@ -39,7 +39,7 @@ GAIT_SIM = physics.SimConfig(substeps=32, muscle_force=1.0, viscosity=0.5)
 """The gait schemes' simulator settings: 32 substeps, 1 N muscles, a material viscosity of
 0.5 m²/s. A muscle pulls on single vertices (the lightest weigh about 1 g on the low
 caterpillar), and without the viscosity the ringing it starts makes evolved distances change
-with the step; with it they hold at 4x the substeps (RESULTS.md, "Read this first";
+with the step; with it they mostly hold at 4x the substeps (RESULTS.md, "Read this first";
 docs/physics.md, "Defaults")."""
 
 
