@@ -109,10 +109,10 @@ def main(argv=None):
     parser.add_argument("--viscosity", type=float,
                         help="SimConfig.viscosity, m^2/s (default: the scheme's own)")
     args = parser.parse_args(argv)
+    flag = None if args.fail_on_inversion is None else args.fail_on_inversion == "on"
     rows = []
     for substeps, force in args.settings:
         for seed in args.seeds:
-            flag = None if args.fail_on_inversion is None else args.fail_on_inversion == "on"
             row = calibrate(args.scheme, substeps, force, flag, seed, args.viscosity)
             print(json.dumps(row), flush=True)
             rows.append(row)

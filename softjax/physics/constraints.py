@@ -32,10 +32,17 @@ def cross(a, b):
     return jnp.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-2)
 
 
+def edge_cofactors(d):
+    """For edges `d` `[W, k, i, P]` (edge k from vertex 0), the cross products of each
+    edge's other two, `[W, k, i, P]`: row k of `D^-1` times `det D`, and `d J / d d_k` times
+    `det D_m`."""
+    return jnp.stack([cross(d[:, 1], d[:, 2]), cross(d[:, 2], d[:, 0]),
+                      cross(d[:, 0], d[:, 1])], 1)
+
+
 def rest_inverse(vertices, tets):
     """`D_m^-1` of every tet, `[T, 3, 3]` (identity for degenerate, i.e. padded, rows)."""
-    p = vertices[tets]
-    dm = jnp.swapaxes(p[:, 1:] - p[:, :1], 1, 2)  # columns are the rest edges from vertex 0
+    dm = jnp.swapaxes(rest_edges(vertices, tets), 1, 2)  # columns: the rest edges
     det = jnp.linalg.det(dm)
     ok = jnp.abs(det) > 1e-18
     dm = jnp.where(ok[:, None, None], dm, jnp.eye(3, dtype=dm.dtype))
@@ -53,8 +60,7 @@ def rest_metric(vertices, tets):
     `tr F^T F = sum_kl Q_kl (d_k . d_l)` and `det F = det D_s / det D_m` for the current edge
     vectors `d_k`, so a pass never forms `F` (padded rows: identity and 0)."""
     dmi = rest_inverse(vertices, tets)
-    p = vertices[tets]
-    det = jnp.linalg.det(p[:, 1:] - p[:, :1])
+    det = jnp.linalg.det(rest_edges(vertices, tets))
     ok = jnp.abs(det) > 1e-18
     return dmi @ jnp.swapaxes(dmi, 1, 2), jnp.where(ok, 1.0 / jnp.where(ok, det, 1.0), 0.0)
 
@@ -77,12 +83,12 @@ def tet_terms(model: Model, x, idx):
     # tr F^T F - 3 = sum_kl Q_kl (d_k . d_l - d0_k . d0_l) = sum_kl Q_kl (u_k . d_l + d0_k . u_l)
     ic3 = jnp.sum(u * (qd + jnp.sum(q * d0[:, None], 2)), (1, 2))  # [W, P]
     # d J / d d_k: the cross product of the other two edges, over det D_m
-    c12, c20, c01 = cross(d[:, 1], d[:, 2]), cross(d[:, 2], d[:, 0]), cross(d[:, 0], d[:, 1])
+    cof = edge_cofactors(d)  # [W, k, i, P]
     inv = model.rest_det_inverse[idx][:, None]  # [W, 1]
-    gj = jnp.stack([c12, c20, c01], 1) * inv[:, None, None]  # [W, k, i, P]
+    gj = cof * inv[:, None, None]  # [W, k, i, P]
     # J - 1, one edge at a time: det(u0, d1, d2) + det(d0_0, u1, d2) + det(d0_0, d0_1, u2)
     a0, b0 = d0[:, 0], d0[:, 1]
-    j1 = (jnp.sum(u[:, 0] * c12, 1) + jnp.sum(a0 * cross(u[:, 1], d[:, 2]), 1)
+    j1 = (jnp.sum(u[:, 0] * cof[:, 0], 1) + jnp.sum(a0 * cross(u[:, 1], d[:, 2]), 1)
           + jnp.sum(a0 * cross(b0, u[:, 2]), 1)) * inv  # [W, P]
     ok = j1 > J_MIN - 1.0
     jc = jnp.maximum(1.0 + j1, J_MIN)

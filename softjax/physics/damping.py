@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from softjax.physics.constraints import cross
+from softjax.physics.constraints import cross, edge_cofactors
 from softjax.physics.types import Model
 
 
@@ -60,9 +60,19 @@ def damp_deformation(model: Model, x, v, rate, dt):
     return jnp.where(moving, damped, vs).reshape(shape)
 
 
-def strain_rate_decay(model: Model, x, v, h):
-    """Velocities `[V, 3, P]` at the end of a substep of length `h` with each tet's strain rate
-    decayed: a viscosity of the material (`config.viscosity`, kinematic, m²/s).
+def viscous_weights(model: Model, h):
+    """Each tet's corner mass times the fraction `1 - exp(-h nu / V0^(2/3))` of its strain
+    rate that a substep of length `h` takes out, `[T, 1]` (0 for padded tets): the part of
+    `strain_rate_decay` that does not change within a frame."""
+    v0 = jnp.abs(model.rest_volume)[:, None]  # [T, 1]
+    gamma = 1.0 - jnp.exp(-h * model.config.viscosity / jnp.cbrt(jnp.maximum(v0, 1e-30)) ** 2)
+    return jnp.where(model.mesh.tet_mask[:, None], gamma * v0 / 4.0, 0.0) * model.config.density
+
+
+def strain_rate_decay(model: Model, x, v, weights):
+    """Velocities `[V, 3, P]` at the end of a substep with each tet's strain rate decayed: a
+    viscosity of the material (`config.viscosity`, kinematic, m²/s); `weights` are
+    `viscous_weights(model, h)` for the substep length `h`.
 
     In each tet the velocity gradient `L = D_v D_s^-1` (edges `D_s` of the positions `x`)
     has a symmetric part `S`, the strain rate; it is taken out of the tet's corners by a
@@ -71,23 +81,20 @@ def strain_rate_decay(model: Model, x, v, h):
     (`eta = rho nu`). The changes are averaged into each vertex by mass, so linear momentum is
     kept, a rigid motion (`S = 0`) and a body at rest are untouched, and the step is stable
     for any `h`. Tets flattened below 5 % of their rest volume are left out."""
-    nu = model.config.viscosity
     t = model.mesh.tets
     p = x[t]  # [T, 4, 3, P]
     e = p[:, 1:] - p[:, :1]  # [T, k, i, P] current edges
     u = v[t]
     du = u[:, 1:] - u[:, :1]  # [T, k, i, P] the edges' velocities
-    c = jnp.stack([cross(e[:, 1], e[:, 2]), cross(e[:, 2], e[:, 0]), cross(e[:, 0], e[:, 1])], 1)
+    c = edge_cofactors(e)
     det = jnp.sum(e[:, 0] * c[:, 0], 1)  # [T, P] = 6 V
-    v0 = jnp.abs(model.rest_volume)[:, None]  # [T, 1]
-    ok = (det > 0.3 * v0) & model.mesh.tet_mask[:, None]  # 6 V > 0.05 * 6 V0
+    ok = det > 0.3 * jnp.abs(model.rest_volume)[:, None]  # 6 V > 0.05 * 6 V0
     # L_ij = sum_k du_k,i (D_s^-1)_k,j, the rows of D_s^-1 being c_k / det
     grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) / jnp.where(ok, det, 1.0)[
         :, None, None]  # [T, i, j, P]
     sym = 0.5 * (grad + jnp.swapaxes(grad, 1, 2))
     r = p - jnp.mean(p, 1, keepdims=True)  # [T, 4, 3, P]
     corner = jnp.sum(sym[:, None] * r[:, :, None, :, :], 3)  # S r_a, [T, 4, 3, P]
-    gamma = 1.0 - jnp.exp(-h * nu / jnp.cbrt(jnp.maximum(v0, 1e-30)) ** 2)  # [T, 1]
-    w = jnp.where(ok, gamma * v0 / 4.0, 0.0) * model.config.density  # corner mass x fraction
+    w = jnp.where(ok, weights, 0.0)  # [T, P]
     impulse = jnp.zeros_like(v).at[t].add(-w[:, None, None] * corner)
     return v + impulse * model.inv_mass[:, None, None]

@@ -148,6 +148,8 @@ def step(model: Model, state: SimState) -> SimState:
     if model.muscles is not None:
         accel = accel + actuation.muscle_accelerations(model, state.positions, t)
     accel = accel * moving
+    if cfg.viscosity > 0:
+        viscous = damping.viscous_weights(model, h)  # the same in every substep
 
     def substep(_, carry):
         x_start, v = carry
@@ -161,7 +163,7 @@ def step(model: Model, state: SimState) -> SimState:
         # origin does not leak into the velocities (a free fall at z = 10 m lost 1.4 %)
         v = v + (x - predicted) / h
         if cfg.viscosity > 0:
-            v = damping.strain_rate_decay(model, x, v, h)
+            v = damping.strain_rate_decay(model, x, v, viscous)
         return x, v
 
     x, v = jax.lax.fori_loop(0, cfg.substeps, substep, (state.positions, state.velocities))
