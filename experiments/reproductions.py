@@ -108,7 +108,7 @@ def _interrupted(summaries: dict, count: int) -> bool:
     return len(summaries) < count or any(s["status"] != "complete" for s in summaries.values())
 
 
-def _compute_seconds(rows, stage_key: str | None) -> float:
+def compute_seconds(rows, stage_key: str | None) -> float:
     """Seconds spent in generations, compilation excluded: each stage's first generation
     (which compiles) counts as the median of that stage's others."""
     wall = np.array([r.get("wall_seconds") or 0.0 for r in rows])
@@ -174,7 +174,7 @@ def resolution_scaling(cfg: DictConfig, run_dir: Path):
             continue
         rows = outputs.read_rows(job.run_dir / "metrics.jsonl")
         lines.append(f"| {_fmt(s['best_fitness'])} | {_fmt(s['best_fitness_last_generation'])}"
-                     f" | {_compute_seconds(rows, 'stage'):.1f} | {end} | {k} |")
+                     f" | {compute_seconds(rows, 'stage'):.1f} | {end} | {k} |")
     if _interrupted(summaries, len(jobs)):
         lines += ["", "(interrupted: rows missing; resume=true completes it)"]
     (run_dir / "resolution_scaling.md").write_text("\n".join(lines) + "\n")
@@ -215,7 +215,7 @@ def dev_iterations(cfg: DictConfig, run_dir: Path):
                      f"{_fmt(s['best_fitness'])}"
                      f" | {last.get('num_tets_mean', float('nan')):.0f} | "
                      f"{last.get('overflowed', 0)}/{c.population} | "
-                     f"{_compute_seconds(rows, None):.1f} |")
+                     f"{compute_seconds(rows, None):.1f} |")
     if _interrupted(summaries, len(jobs)):
         lines += ["", "(interrupted: rows missing; resume=true completes it)"]
     (run_dir / "dev_iterations.md").write_text("\n".join(lines) + "\n")

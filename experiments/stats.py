@@ -1,0 +1,226 @@
+"""Statistics over the seeds of a reproduction: is an effect larger than the seed-to-seed
+spread?
+
+A sweep over seeds (`python -m experiments.main -m seed=0,1,2,3,4
+experiment=resolution_scaling preset=quick hydra.sweep.dir=DIR`) leaves one numbered job
+folder per seed, each with the sub-runs of the reproduction. `python -m experiments.stats
+resolution_scaling DIR` reads them and writes `DIR/resolution_scaling_stats.md` and
+`DIR/resolution_scaling_stats.png`:
+
+* per Table 1 cell: the last generation's best fitness and the wall time, mean ± sd over the
+  seeds;
+* the switch effect, paired by seed: each run with switches against the static run that ends
+  on the same mesh (fitness on different meshes does not compare), the mean difference with
+  a 95 % bootstrap interval over the seeds, how many seeds went each way, and the exact
+  two-sided sign-flip (permutation) p-value of the paired differences;
+* Figs. 9/11, the fitness at a switch: for every switch of every run, the best fitness of the
+  first generation on the finer mesh over that of the last on the coarser one; how often it
+  drops, and the median ratio with a bootstrap interval.
+
+Choices: the bootstrap resamples seeds (the independent unit), 10 000 times, percentile
+intervals; the sign-flip test is exact (all 2^n sign patterns) for n <= 16 seeds. With 5 seeds
+the smallest two-sided p is 2 / 32 = 0.0625, so a p below 0.05 needs 6 or more.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from experiments import outputs
+from experiments.reproductions import compute_seconds, parse_grid
+
+BOOTSTRAP = 10_000
+
+
+def bootstrap_interval(values, statistic=np.mean, level: float = 0.95, seed: int = 0):
+    """The percentile bootstrap interval of `statistic` over `values` (resampled with
+    replacement, `BOOTSTRAP` times); `(nan, nan)` for fewer than 2 values."""
+    v = np.asarray(values, dtype=float)
+    if v.size < 2:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    draws = v[rng.integers(0, v.size, size=(BOOTSTRAP, v.size))]
+    stats = np.apply_along_axis(statistic, 1, draws)
+    tail = (1.0 - level) / 2.0
+    return float(np.quantile(stats, tail)), float(np.quantile(stats, 1.0 - tail))
+
+
+def sign_flip_p(differences) -> float:
+    """Exact two-sided p-value of paired `differences` under the null that each is as likely
+    positive as negative: the share of the 2^n sign patterns whose |mean| is at least the
+    observed one.
+
+    Raises:
+        ValueError: more than 16 differences (use a sampled test).
+    """
+    d = np.asarray(differences, dtype=float)
+    if d.size == 0:
+        return math.nan
+    if d.size > 16:
+        raise ValueError(f"sign_flip_p enumerates 2^n patterns; got n={d.size} > 16")
+    observed = abs(d.mean())
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=d.size)))
+    means = np.abs((signs * d).mean(axis=1))
+    return float(np.mean(means >= observed - 1e-15 * max(observed, 1.0)))
+
+
+def seed_runs(sweep_dir) -> list[Path]:
+    """The job folders of a sweep (numbered sub-folders), in job order.
+
+    Raises:
+        FileNotFoundError: no numbered job folder under `sweep_dir`.
+    """
+    sweep_dir = Path(sweep_dir)
+    jobs = sorted((p for p in sweep_dir.iterdir() if p.is_dir() and p.name.isdigit()),
+                  key=lambda p: int(p.name))
+    if not jobs:
+        raise FileNotFoundError(f"{sweep_dir} has no numbered job folders (a Hydra sweep's "
+                                f"`hydra.sweep.dir`)")
+    return jobs
+
+
+def _summary(run: Path) -> dict | None:
+    try:
+        summary = json.loads((run / "summary.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return summary if summary.get("status") == "complete" else None
+
+
+def _seconds(rows) -> float:
+    return compute_seconds(rows, "stage")
+
+
+def switch_ratios(rows) -> list[float]:
+    """For each change of `resolution` between consecutive metric rows: the best fitness of
+    the first generation on the new mesh over the best of the last on the old one."""
+    out = []
+    for before, after in itertools.pairwise(rows):
+        if before.get("resolution") != after.get("resolution"):
+            b, a = before.get("best"), after.get("best")
+            if b is not None and a is not None and b > 0:
+                out.append(a / b)
+    return out
+
+
+def resolution_scaling(sweep_dir) -> dict:
+    """Collect a Table 1 sweep: `{"cells": [(end, switches)], "seeds": [...],
+    "fitness": {cell: [per seed]}, "seconds": {...}, "ratios": [per switch]}` (a seed
+    missing a complete sub-run is left out of every cell, so the pairs stay paired)."""
+    jobs = seed_runs(sweep_dir)
+    per_job = {}
+    cells = None
+    for job in jobs:
+        config = yaml.safe_load((job / "config.yaml").read_text())
+        grid = parse_grid(config["experiment"]["grid"])
+        if cells is None:
+            cells = grid
+        elif grid != cells:
+            raise ValueError(f"{job} has grid {grid}, the sweep's first job {cells}")
+        runs = {cell: job / "runs" / f"{cell[0]}_{cell[1]}" for cell in cells}
+        summaries = {cell: _summary(path) for cell, path in runs.items()}
+        if any(s is None for s in summaries.values()):
+            continue
+        rows = {cell: outputs.read_rows(path / "metrics.jsonl") for cell, path in runs.items()}
+        per_job[int(config["seed"])] = {
+            "fitness": {c: summaries[c]["best_fitness_last_generation"] for c in cells},
+            "seconds": {c: _seconds(rows[c]) for c in cells},
+            "ratios": [r for c in cells for r in switch_ratios(rows[c])],
+        }
+    seeds = sorted(per_job)
+    return {
+        "cells": cells or [],
+        "seeds": seeds,
+        "fitness": {c: [per_job[s]["fitness"][c] for s in seeds] for c in cells or []},
+        "seconds": {c: [per_job[s]["seconds"][c] for s in seeds] for c in cells or []},
+        "ratios": [r for s in seeds for r in per_job[s]["ratios"]],
+    }
+
+
+def paired(a, b) -> dict:
+    """`a - b` per seed: mean, 95 % bootstrap interval, seeds above/below, sign-flip p."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    lo, hi = bootstrap_interval(d)
+    return {"mean": float(d.mean()), "low": lo, "high": hi, "above": int(np.sum(d > 0)),
+            "below": int(np.sum(d < 0)), "p": sign_flip_p(d), "n": int(d.size)}
+
+
+def _mm(x: float) -> str:
+    return f"{1000 * x:.2f}"
+
+
+def resolution_scaling_report(data: dict, title: str = "") -> str:
+    cells, seeds = data["cells"], data["seeds"]
+    lines = [f"# Resolution scaling over seeds (Table 1){title}", "",
+             f"{len(seeds)} seeds ({', '.join(map(str, seeds))}). Fitness: the best of the "
+             f"last generation, mm; wall time: seconds in generations, compilation excluded.",
+             "", "| End Mesh | Mesh Switches | Fitness (mm), mean ± sd | per seed | Wall time (s), "
+             "mean ± sd |", "|---|---:|---:|---|---:|"]
+    for c in cells:
+        f, t = np.array(data["fitness"][c]), np.array(data["seconds"][c])
+        sd = lambda a: a.std(ddof=1) if a.size > 1 else 0.0
+        lines.append(f"| {c[0]} | {c[1]} | {_mm(f.mean())} ± {_mm(sd(f))} | "
+                     f"{', '.join(_mm(x) for x in f)} | {t.mean():.1f} ± {sd(t):.1f} |")
+    lines += ["", "Switch effect, paired by seed (switched minus static, same end mesh):", "",
+              "| End mesh | switches | fitness difference (mm), mean [95 % CI] | seeds +/- | "
+              "sign-flip p | wall time, switched / static |", "|---|---:|---:|---:|---:|---:|"]
+    for c in cells:
+        static = (c[0], 0)
+        if c[1] == 0 or static not in data["fitness"]:
+            continue
+        r = paired(data["fitness"][c], data["fitness"][static])
+        ratio = np.mean(data["seconds"][c]) / np.mean(data["seconds"][static])
+        lines.append(f"| {c[0]} | {c[1]} | {_mm(r['mean'])} [{_mm(r['low'])}, {_mm(r['high'])}]"
+                     f" | {r['above']}/{r['below']} | {r['p']:.3f} | {ratio:.2f} |")
+    ratios = np.array(data["ratios"])
+    if ratios.size:
+        lo, hi = bootstrap_interval(ratios, np.median)
+        lines += ["", f"Fitness at a switch (Figs. 9/11): {int(np.sum(ratios < 1))} of "
+                      f"{ratios.size} switches lowered the best fitness; new / old best, median "
+                      f"{np.median(ratios):.2f} [95 % CI {lo:.2f}, {hi:.2f}], range "
+                      f"{ratios.min():.2f}-{ratios.max():.2f}."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_resolution_scaling(data: dict, path) -> None:
+    import matplotlib.pyplot as plt
+
+    cells = data["cells"]
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for i, c in enumerate(cells):
+        f = 1000 * np.array(data["fitness"][c])
+        ax.scatter(np.full(f.size, i), f, s=14, color="0.5", zorder=2)
+        ax.errorbar(i + 0.15, f.mean(), yerr=f.std(ddof=1) if f.size > 1 else 0, fmt="o",
+                    color="C0", capsize=3, zorder=3)
+    ax.set_xticks(range(len(cells)), [f"{e}\n{k} switch{'es' if k != 1 else ''}"
+                                      for e, k in cells])
+    ax.set_ylabel("best of last generation (mm)")
+    ax.set_title(f"Table 1 cells over {len(data['seeds'])} seeds (grey: seeds; blue: mean ± sd)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("experiment", choices=["resolution_scaling"])
+    parser.add_argument("sweep_dir", type=Path)
+    args = parser.parse_args(argv)
+    data = resolution_scaling(args.sweep_dir)
+    if not data["seeds"]:
+        raise SystemExit(f"{args.sweep_dir}: no seed has every sub-run complete yet")
+    report = resolution_scaling_report(data)
+    (args.sweep_dir / "resolution_scaling_stats.md").write_text(report)
+    plot_resolution_scaling(data, args.sweep_dir / "resolution_scaling_stats.png")
+    print(report)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""experiments.stats: the statistics over seeds that RESULTS.md quotes, checked on numbers
+whose answer is known and on a sweep folder laid out as the app writes one."""
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from experiments import stats
+
+
+def test_sign_flip_p_is_exact():
+    # five differences of one sign: only the all-plus and all-minus patterns are as extreme
+    assert stats.sign_flip_p([1.0, 2.0, 3.0, 4.0, 5.0]) == pytest.approx(2 / 32)
+    # symmetric about 0: every pattern is at least as extreme as a mean of 0
+    assert stats.sign_flip_p([1.0, -1.0]) == 1.0
+    # one large positive and four small negative differences, counted by brute force
+    d = np.array([4.0, -0.1, -0.1, -0.1, -0.1])
+    count = sum(abs(np.mean(d * np.array(s))) >= abs(d.mean()) - 1e-12
+                for s in itertools.product((1, -1), repeat=5))
+    assert count == 32  # the 4 dominates: whatever the small ones' signs, |mean| >= 0.72
+    assert stats.sign_flip_p(d) == pytest.approx(count / 32)
+    with pytest.raises(ValueError, match="n=17"):
+        stats.sign_flip_p(np.ones(17))
+
+
+def test_bootstrap_interval_holds_the_mean_and_narrows_with_more_seeds():
+    rng = np.random.default_rng(1)
+    few, many = rng.normal(3.0, 1.0, 5), rng.normal(3.0, 1.0, 200)
+    lo5, hi5 = stats.bootstrap_interval(few)
+    lo, hi = stats.bootstrap_interval(many)
+    assert lo5 < few.mean() < hi5 and lo < 3.0 < hi
+    assert hi - lo < (hi5 - lo5) / 2
+    assert all(np.isnan(stats.bootstrap_interval([1.0])))
+
+
+def test_switch_ratios_compare_the_generations_either_side_of_a_mesh_change():
+    rows = [{"resolution": "low", "best": 2.0}, {"resolution": "low", "best": 4.0},
+            {"resolution": "med", "best": 1.0}, {"resolution": "med", "best": 3.0},
+            {"resolution": "max", "best": 6.0}]
+    assert stats.switch_ratios(rows) == [0.25, 2.0]
+
+
+def _sweep(tmp_path, fitness):
+    """A sweep folder as `-m seed=...` writes it: job folders 0..n-1, each with the sub-runs
+    of `fitness` ({cell label: [per seed]}) complete, and a mesh switch in the switched runs."""
+    grid = ["low:0", "med:0", "med:1"]
+    for seed in range(len(fitness["low_0"])):
+        job = tmp_path / str(seed)
+        job.mkdir()
+        (job / "config.yaml").write_text(yaml.safe_dump(
+            {"seed": seed, "experiment": {"name": "resolution_scaling", "grid": grid}}))
+        for label in ("low_0", "med_0", "med_1"):
+            run = job / "runs" / label
+            run.mkdir(parents=True)
+            final = fitness[label][seed]
+            meshes = ["low", "med"] if label == "med_1" else [label.split("_")[0]] * 2
+            rows = [{"generation": 1, "best": 2 * final, "resolution": meshes[0], "stage": 0,
+                     "wall_seconds": 10.0},
+                    {"generation": 2, "best": final, "resolution": meshes[1],
+                     "stage": int(meshes[1] != meshes[0]), "wall_seconds": 1.0}]
+            (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+            (run / "summary.json").write_text(json.dumps(
+                {"status": "complete", "best_fitness_last_generation": final}))
+    return tmp_path
+
+
+def test_a_sweep_is_paired_by_seed(tmp_path):
+    fitness = {"low_0": [1.0, 1.0, 1.0, 1.0, 1.0], "med_0": [1.0, 2.0, 3.0, 4.0, 5.0],
+               "med_1": [1.5, 2.4, 3.6, 4.1, 5.9]}  # switched beats static on every seed
+    data = stats.resolution_scaling(_sweep(tmp_path, fitness))
+    assert data["seeds"] == [0, 1, 2, 3, 4]
+    assert data["fitness"][("med", 1)] == fitness["med_1"]
+    r = stats.paired(data["fitness"][("med", 1)], data["fitness"][("med", 0)])
+    assert (r["above"], r["below"], r["n"]) == (5, 0, 5)
+    assert r["mean"] == pytest.approx(0.5) and 0 < r["low"] < 0.5 < r["high"]
+    assert r["p"] == pytest.approx(2 / 32)
+    # every switched run halves its best at the switch (2 final -> final)
+    assert data["ratios"] == [0.5] * 5
+    report = stats.resolution_scaling_report(data)
+    assert "5 of 5 switches lowered" in report and "| med | 1 | 500.00" in report
+
+
+def test_a_seed_with_an_unfinished_sub_run_is_left_out_of_every_cell(tmp_path):
+    fitness = {"low_0": [1.0, 1.0, 1.0], "med_0": [1.0, 2.0, 3.0], "med_1": [1.0, 2.0, 3.0]}
+    sweep = _sweep(tmp_path, fitness)
+    (sweep / "1" / "runs" / "med_1" / "summary.json").write_text('{"status": "interrupted"}')
+    data = stats.resolution_scaling(sweep)
+    assert data["seeds"] == [0, 2]
+    assert data["fitness"][("med", 0)] == [1.0, 3.0]  # still paired with med_1's seeds
+
+
+def test_a_folder_without_jobs_is_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no numbered job folders"):
+        stats.resolution_scaling(tmp_path)
