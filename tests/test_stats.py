@@ -95,3 +95,14 @@ def test_a_seed_with_an_unfinished_sub_run_is_left_out_of_every_cell(tmp_path):
 def test_a_folder_without_jobs_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="no numbered job folders"):
         stats.resolution_scaling(tmp_path)
+
+
+def test_symmetry_p_value_is_small_only_for_layouts_more_symmetric_than_chance():
+    from experiments import symmetry
+
+    random = np.random.default_rng(0).uniform(0.4, 0.8, 1000)
+    assert symmetry.one_sided_p([0.1, 0.1, 0.2], random) == 0.0
+    assert symmetry.one_sided_p([0.79, 0.79, 0.79], random) == 1.0
+    # drawn from the random distribution itself: p is near one half
+    assert 0.2 < symmetry.one_sided_p(random[:8], random) < 0.8
+    np.testing.assert_array_equal(symmetry.active([[1, 2], [3, 3], [4, 5]]), [[1, 2], [4, 5]])
