@@ -106,3 +106,22 @@ def test_symmetry_p_value_is_small_only_for_layouts_more_symmetric_than_chance()
     # drawn from the random distribution itself: p is near one half
     assert 0.2 < symmetry.one_sided_p(random[:8], random) < 0.8
     np.testing.assert_array_equal(symmetry.active([[1, 2], [3, 3], [4, 5]]), [[1, 2], [4, 5]])
+
+
+def test_tilt_is_the_tipping_of_the_vertical_not_a_turn_about_it():
+    from experiments import toppling
+
+    rng = np.random.default_rng(0)
+    start = rng.normal(size=(30, 3)) * [0.3, 0.1, 0.05]
+    mask = np.ones(30, bool)
+    mask[-3:] = False  # padded vertices, wherever they are
+    def rotated(axis, degrees):
+        t = np.radians(degrees)
+        c, s = np.cos(t), np.sin(t)
+        r = {"z": [[c, -s, 0], [s, c, 0], [0, 0, 1]], "x": [[1, 0, 0], [0, c, -s], [0, s, c]]}
+        x = start @ np.array(r[axis]).T + [1.0, 2.0, 0.5]
+        x[-3:] = 99.0
+        return x
+    frames = np.stack([start, rotated("z", 80), rotated("x", 30), rotated("x", 90)])
+    np.testing.assert_allclose(toppling.tilt_degrees(start, frames, mask), [0, 0, 30, 90],
+                               atol=1e-6)

@@ -1,0 +1,133 @@
+"""How often do evolved grown bodies topple, with and without the fitness's low-pass filter?
+
+    python -m experiments.toppling --seeds 0 1 2 3 4 --out outputs/toppling
+
+A body that falls over moves its centroid once, by about its height, and an unfiltered
+distance pays for that as if it were locomotion. The developmental fitness therefore sums
+per-cycle displacements after a running median over cycles (`fitness.cycle_distance`,
+`fitness_filter="median"`), which passes steady motion and rejects a one-cycle burst. Here
+each seed is evolved twice, with the median filter and with none (`fitness_filter="none"`),
+on the calibration's developmental run (the quick preset: population 8, 8 generations, 6
+growth iterations, 64 tets, 800 steps) at the scheme's simulator settings, and the best body
+of each run is replayed alone.
+
+Toppled: the body's best-fit rotation from its start (Kabsch, over its real vertices) tips
+its vertical axis by more than `TOPPLE_DEGREES` at some recorded frame (every 10 steps). A
+turn about the vertical is not toppling. The two filters' toppling counts are compared with
+Fisher's exact test (two-sided). One JSON line per run goes to `OUT/runs.jsonl` (a rerun
+skips what is there); `OUT/toppling.md` is rewritten from all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from experiments import robots
+from experiments.calibration import slow_test_config
+from softjax.coevo import SCHEMES, developmental, fitness
+
+TOPPLE_DEGREES = 45.0
+RECORD_EVERY = 10
+FILTERS = ("median", "none")
+
+
+def tilt_degrees(start, frames, mask) -> np.ndarray:
+    """For each frame `[F, V, 3]`, the angle by which the best-fit rotation from `start`
+    `[V, 3]` (over the vertices where `mask`) tips the vertical axis, degrees `[F]`."""
+    a = np.asarray(start, float)[mask]
+    a = a - a.mean(0)
+    out = []
+    for x in np.asarray(frames, float):
+        b = x[mask] - x[mask].mean(0)
+        u, _, vt = np.linalg.svd(a.T @ b)
+        d = np.sign(np.linalg.det(vt.T @ u.T))
+        r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T  # b ~ a @ r.T
+        out.append(np.degrees(np.arccos(np.clip(r[2, 2], -1.0, 1.0))))
+    return np.array(out)
+
+
+def evolve(seed: int, filter_: str) -> dict:
+    base = slow_test_config("developmental", developmental.Config().sim)
+    config = dataclasses.replace(base, fitness_filter=filter_)
+    start = time.perf_counter()
+    state, history = SCHEMES["developmental"].run(jax.random.key(seed), config)
+    wall = time.perf_counter() - start
+    robot = robots.best_robot("developmental", SCHEMES["developmental"].best(state, config),
+                              config)
+    out, fit = robots.rollout(robot, record_every=RECORD_EVERY)
+    mask = np.asarray(robot.mesh.vertex_mask)
+    tilt = tilt_degrees(np.asarray(robot.mesh.vertices), out.frames, mask)
+    c = out.centroid[: config.steps + 1]
+    period = config.cycle_period
+    median = float(fitness.cycle_distance(c, period, "median", config.fitness_window))
+    plain = float(fitness.cycle_distance(c, period, "none"))
+    return {"seed": seed, "filter": filter_, "fitness": fit, "median_distance": median,
+            "unfiltered_distance": plain, "max_tilt_degrees": float(tilt.max()),
+            "final_tilt_degrees": float(tilt[-1]),
+            "toppled": bool(tilt.max() > TOPPLE_DEGREES), "failed": bool(out.failed),
+            "num_tets": int(np.sum(np.asarray(robot.mesh.tet_mask))),
+            "wall_seconds": wall, "substeps": config.sim.substeps}
+
+
+def report(rows: list[dict]) -> str:
+    from scipy.stats import fisher_exact
+
+    lines = ["# Toppling of evolved grown bodies, with and without the low-pass filter", "",
+             f"Developmental, the quick preset, {rows[0]['substeps']} substeps; toppled = tipped"
+             f" more than {TOPPLE_DEGREES:g} degrees at some frame of the best body's replay.",
+             "", "| filter | seed | toppled | max tilt (deg) | median-filtered distance (cm) | "
+             "unfiltered distance (cm) | tets |", "|---|---:|---|---:|---:|---:|---:|"]
+    for r in sorted(rows, key=lambda r: (r["filter"], r["seed"])):
+        lines.append(f"| {r['filter']} | {r['seed']} | {'yes' if r['toppled'] else 'no'} | "
+                     f"{r['max_tilt_degrees']:.0f} | {100 * r['median_distance']:.2f} | "
+                     f"{100 * r['unfiltered_distance']:.2f} | {r['num_tets']} |")
+    counts = {f: [sum(r["toppled"] for r in rows if r["filter"] == f),
+                  sum(r["filter"] == f for r in rows)] for f in FILTERS}
+    lines.append("")
+    lines.append("; ".join(f"{f}: {k} of {n} toppled" for f, (k, n) in counts.items()) + ".")
+    if all(n for _, n in counts.values()):
+        table = [[k, n - k] for k, n in counts.values()]
+        lines.append(f"Fisher's exact test (two-sided): p = {fisher_exact(table)[1]:.3f}.")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(5)))
+    parser.add_argument("--filters", nargs="+", choices=FILTERS, default=list(FILTERS))
+    parser.add_argument("--out", type=Path, default=Path("outputs/toppling"))
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    store = args.out / "runs.jsonl"
+    done = {}
+    if store.exists():
+        for line in store.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            done[(row["filter"], row["seed"])] = row
+    for seed in args.seeds:
+        for filter_ in args.filters:
+            if (filter_, seed) in done:
+                continue
+            row = evolve(seed, filter_)
+            with open(store, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            done[(filter_, seed)] = row
+            print(json.dumps({k: row[k] for k in ("seed", "filter", "toppled",
+                                                  "max_tilt_degrees")}), flush=True)
+    text = report(list(done.values()))
+    (args.out / "toppling.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
