@@ -110,6 +110,29 @@ def switch_ratios(rows) -> list[float]:
     return out
 
 
+MATERIAL_PREFIX = "best_material."
+JUMP = 1.10  # a fitness jump: the generation's best at least 10 % above the last one's
+MATERIAL_CHANGE = 0.02  # a material change: some field of the best's material moved this much
+
+
+def material_transitions(rows) -> list[tuple[bool, bool]]:
+    """For consecutive generations on one mesh (switches left out): `(jumped, changed)`,
+    whether the best fitness rose by `JUMP` and whether the best robot's material moved by
+    `MATERIAL_CHANGE` in some field (Fig. 10's question: do fitness jumps come with new
+    materials?)."""
+    out = []
+    for before, after in itertools.pairwise(rows):
+        if before.get("resolution") != after.get("resolution"):
+            continue
+        b, a = before.get("best"), after.get("best")
+        fields = [k for k in after if k.startswith(MATERIAL_PREFIX) and k in before]
+        if b is None or a is None or b <= 0 or not fields:
+            continue
+        moved = max(abs(after[k] - before[k]) for k in fields)
+        out.append((bool(a >= JUMP * b), bool(moved >= MATERIAL_CHANGE)))
+    return out
+
+
 def resolution_scaling(sweep_dir) -> dict:
     """Collect a Table 1 sweep: `{"cells": [(end, switches)], "seeds": [...],
     "fitness": {cell: [per seed]}, "seconds": {...}, "ratios": [per switch]}` (a seed
@@ -133,6 +156,7 @@ def resolution_scaling(sweep_dir) -> dict:
             "fitness": {c: summaries[c]["best_fitness_last_generation"] for c in cells},
             "seconds": {c: _seconds(rows[c]) for c in cells},
             "ratios": [r for c in cells for r in switch_ratios(rows[c])],
+            "transitions": [t for c in cells for t in material_transitions(rows[c])],
         }
     seeds = sorted(per_job)
     return {
@@ -141,6 +165,7 @@ def resolution_scaling(sweep_dir) -> dict:
         "fitness": {c: [per_job[s]["fitness"][c] for s in seeds] for c in cells or []},
         "seconds": {c: [per_job[s]["seconds"][c] for s in seeds] for c in cells or []},
         "ratios": [r for s in seeds for r in per_job[s]["ratios"]],
+        "transitions": [t for s in seeds for t in per_job[s]["transitions"]],
     }
 
 
@@ -186,7 +211,27 @@ def resolution_scaling_report(data: dict, title: str = "") -> str:
                       f"{ratios.size} switches lowered the best fitness; new / old best, median "
                       f"{np.median(ratios):.2f} [95 % CI {lo:.2f}, {hi:.2f}], range "
                       f"{ratios.min():.2f}-{ratios.max():.2f}."]
+    lines += material_report(data["transitions"])
     return "\n".join(lines) + "\n"
+
+
+def material_report(transitions) -> list[str]:
+    """Fig. 10 as a 2 x 2 table: fitness jumps against changes of the best's material."""
+    if not transitions:
+        return []
+    from scipy.stats import fisher_exact
+
+    t = np.array(transitions, bool)
+    table = [[int(np.sum(t[:, 0] & t[:, 1])), int(np.sum(t[:, 0] & ~t[:, 1]))],
+             [int(np.sum(~t[:, 0] & t[:, 1])), int(np.sum(~t[:, 0] & ~t[:, 1]))]]
+    jumps, others = max(sum(table[0]), 1), max(sum(table[1]), 1)
+    return ["", f"Fitness jumps and materials (Fig. 10): of {len(t)} generation-to-generation "
+                f"steps on one mesh, {sum(table[0])} raised the best fitness by "
+                f"{100 * (JUMP - 1):.0f} % or more; the best robot's material had changed "
+                f"(some field by {MATERIAL_CHANGE:g} or more) in {table[0][0]} of them "
+                f"({100 * table[0][0] / jumps:.0f} %) against {table[1][0]} of the other "
+                f"{sum(table[1])} ({100 * table[1][0] / others:.0f} %); Fisher's exact test, "
+                f"two-sided, p = {fisher_exact(table)[1]:.3f}."]
 
 
 def plot_resolution_scaling(data: dict, path) -> None:

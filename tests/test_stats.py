@@ -125,3 +125,15 @@ def test_tilt_is_the_tipping_of_the_vertical_not_a_turn_about_it():
     frames = np.stack([start, rotated("z", 80), rotated("x", 30), rotated("x", 90)])
     np.testing.assert_allclose(toppling.tilt_degrees(start, frames, mask), [0, 0, 30, 90],
                                atol=1e-6)
+
+
+def test_material_transitions_pair_fitness_jumps_with_material_changes():
+    m = lambda v: {"best_material.friction": v}
+    rows = [{"resolution": "low", "best": 1.0, **m(0.5)},
+            {"resolution": "low", "best": 1.2, **m(0.6)},  # jump with a new material
+            {"resolution": "low", "best": 1.21, **m(0.6)},  # neither
+            {"resolution": "med", "best": 3.0, **m(0.9)},  # a switch: left out
+            {"resolution": "med", "best": 3.0, **m(0.95)}]  # a new material, no jump
+    assert stats.material_transitions(rows) == [(True, True), (False, False), (False, True)]
+    text = " ".join(stats.material_report(stats.material_transitions(rows)))
+    assert "of 3 generation-to-generation steps on one mesh, 1 raised" in text
