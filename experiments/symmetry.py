@@ -68,7 +68,8 @@ def evolve(seed: int) -> dict:
     body = gait_muscle.body(config.resolution)
     pairs = active(state.attachment.best)
     return {"seed": seed, "mirror_error": meshlib.mirror_pairs_error(body.mesh, pairs),
-            "active_muscles": int(len(pairs)), "best_fitness": max(m["best"] for m in history),
+            "active_muscles": int(len(pairs)),
+            "best_fitness": float(max(m["best"] for m in history)),
             "first_best": float(history[0]["best"]), "pairs": pairs.tolist(),
             "wall_seconds": time.perf_counter() - start,
             "sim": {"substeps": config.sim.substeps, "muscle_force": config.sim.muscle_force,
