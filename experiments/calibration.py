@@ -13,6 +13,12 @@ growth iterations, 64 tets, 800 steps). A setting can be trusted when the evolve
 survives the finer steps: the fidelity goal is 80 % of it at 4x the substeps (RESULTS.md,
 "Which setting gives converged gaits"). One JSON line per setting and seed goes to stdout,
 and a markdown table row for each at the end.
+
+Some evolved bodies move chaotically at fine steps: a body of the same shape to a micrometre
+travels a different distance (a grown body at 96 substeps: 0.7 to 3.6 cm over five such
+copies; at 24 substeps 2.9 to 3.2 cm). One replay per setting then compares two draws, not
+two answers. `--ensemble N` also replays N copies of the best, each vertex moved by
+`PERTURBATION` (1 um), at each setting, and compares the distributions.
 """
 
 from __future__ import annotations
@@ -23,12 +29,15 @@ import json
 import time
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from experiments import robots
 from softjax import physics
 from softjax.coevo import SCHEMES, developmental, gait_material, gait_muscle
 
 REPLAY_FACTORS = (2, 4)  # replays at these multiples of the setting's substeps
+PERTURBATION = 1e-6  # m: the size of the ensemble's changes of the body's vertices
 
 
 # The slow RESULTS test's run of each scheme, under a given SimConfig.
@@ -59,10 +68,32 @@ def parse_setting(text: str) -> tuple[int, float]:
             f"a setting is substeps:muscle_force (e.g. 16:1.0), got {text!r}") from None
 
 
+def perturbed(robot: robots.Robot, amplitude: float, seed: int) -> robots.Robot:
+    """`robot` with each real vertex of its body moved by a normal draw of `amplitude` m
+    per coordinate (a body as made twice: for chaotic motion, whose distance is a
+    distribution, not a number)."""
+    mesh = robot.mesh
+    noise = np.random.default_rng(seed).normal(0.0, amplitude, mesh.vertices.shape)
+    noise = noise * np.asarray(mesh.vertex_mask)[:, None]
+    return robot._replace(mesh=dataclasses.replace(
+        mesh, vertices=mesh.vertices + jnp.asarray(noise, mesh.vertices.dtype)))
+
+
+def ensemble(robot: robots.Robot, substeps: int, size: int,
+             amplitude: float = PERTURBATION) -> list[float]:
+    """The distances of `size` perturbed copies of `robot` (`perturbed`, seeds 0..size-1)
+    at `substeps`, inverted tets not failed (as the finer replays)."""
+    sim = dataclasses.replace(robot.sim, substeps=substeps, fail_on_inversion=False)
+    return [robots.rollout(perturbed(robot, amplitude, k)._replace(sim=sim))[1]
+            for k in range(size)]
+
+
 def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | None = None,
-              seed: int = 1, viscosity: float | None = None) -> dict:
+              seed: int = 1, viscosity: float | None = None, ensemble_size: int = 0) -> dict:
     """Evolve scheme `name` at one setting and replay its best at finer steps;
-    `fail_on_inversion=None` and `viscosity=None` keep the scheme's own."""
+    `fail_on_inversion=None` and `viscosity=None` keep the scheme's own. With
+    `ensemble_size`, also `ensemble_1x`, `ensemble_2x`, ...: the distances of that many
+    perturbed copies of the best at each setting (`ensemble`)."""
     base = SCHEMES[name].Config().sim
     if fail_on_inversion is None:
         fail_on_inversion = base.fail_on_inversion
@@ -86,6 +117,9 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
         finer = robot._replace(sim=dataclasses.replace(
             robot.sim, substeps=k * substeps, fail_on_inversion=False))
         row[f"at_{k}x"] = robots.rollout(finer)[1]
+    if ensemble_size:
+        for k in (1,) + REPLAY_FACTORS:
+            row[f"ensemble_{k}x"] = ensemble(robot, k * substeps, ensemble_size)
     return row
 
 
@@ -98,6 +132,17 @@ def table_row(row: dict) -> str:
             f"{replay} | {finer} |")
 
 
+def ensemble_row(row: dict) -> str:
+    """The ensemble's distances at each setting as mean ± sd (cm), and the 4x mean over the
+    1x mean."""
+    cells = []
+    for k in (1,) + REPLAY_FACTORS:
+        d = 100 * np.array(row[f"ensemble_{k}x"])
+        cells.append(f"{d.mean():.2f} ± {d.std(ddof=1):.2f}")
+    last = np.mean(row[f"ensemble_{REPLAY_FACTORS[-1]}x"]) / np.mean(row["ensemble_1x"])
+    return f"| {row['seed']} | {row['substeps']} | " + " | ".join(cells) + f" | {last:.2f} |"
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scheme", default="gait_material", choices=tuple(SLOW_TEST_RUNS))
@@ -108,12 +153,16 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, nargs="+", default=[1])
     parser.add_argument("--viscosity", type=float,
                         help="SimConfig.viscosity, m^2/s (default: the scheme's own)")
+    parser.add_argument("--ensemble", type=int, default=0, metavar="N",
+                        help=f"also replay N copies of the best, each vertex moved by "
+                             f"{PERTURBATION:g} m, at every setting (chaotic motion)")
     args = parser.parse_args(argv)
     flag = None if args.fail_on_inversion is None else args.fail_on_inversion == "on"
     rows = []
     for substeps, force in args.settings:
         for seed in args.seeds:
-            row = calibrate(args.scheme, substeps, force, flag, seed, args.viscosity)
+            row = calibrate(args.scheme, substeps, force, flag, seed, args.viscosity,
+                            args.ensemble)
             print(json.dumps(row), flush=True)
             rows.append(row)
     print("| seed | substeps | muscle force | fail_on_inversion | evolution wall s "
@@ -122,6 +171,13 @@ def main(argv=None):
     print("|---:|---:|---:|---|---:|---:|---:|---:|" + "---:|" * len(REPLAY_FACTORS))
     for row in rows:
         print(table_row(row))
+    if args.ensemble:
+        print(f"\nEnsembles of {args.ensemble} (cm, mean ± sd):\n")
+        print("| seed | substeps | " + " | ".join(f"{k}x" for k in (1,) + REPLAY_FACTORS)
+              + f" | {REPLAY_FACTORS[-1]}x mean / 1x mean |")
+        print("|---:|---:|" + "---:|" * (len(REPLAY_FACTORS) + 2))
+        for row in rows:
+            print(ensemble_row(row))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
-"""experiments.stats: the statistics over seeds that RESULTS.md quotes, checked on numbers
-whose answer is known and on a sweep folder laid out as the app writes one."""
+"""The experiments' statistics (experiments.stats, .symmetry, .toppling, .calibration's
+ensembles) that RESULTS.md quotes, checked on numbers whose answer is known and on a sweep
+folder laid out as the app writes one."""
 
 import itertools
 import json
@@ -137,3 +138,22 @@ def test_material_transitions_pair_fitness_jumps_with_material_changes():
     assert stats.material_transitions(rows) == [(True, True), (False, False), (False, True)]
     text = " ".join(stats.material_report(stats.material_transitions(rows)))
     assert "of 3 generation-to-generation steps on one mesh, 1 raised" in text
+
+
+def test_a_perturbed_copy_moves_the_real_vertices_by_the_amplitude_only():
+    from experiments import calibration
+    from softjax import mesh as meshlib
+    from softjax import physics
+    from softjax.coevo import schemes
+
+    body = meshlib.pad(meshlib.box(2, 1, 1, cell=0.1), max_vertices=40, max_tets=20)
+    robot = schemes.Robot(body, physics.Material.best_guess(), None, None,
+                          physics.SimConfig(), 10, None)
+    a = np.asarray(calibration.perturbed(robot, 1e-3, 0).mesh.vertices)
+    b = np.asarray(calibration.perturbed(robot, 1e-3, 1).mesh.vertices)
+    x, real = np.asarray(body.vertices), np.asarray(body.vertex_mask)
+    assert (~real).sum() > 0
+    moved = a - x
+    assert np.all(moved[~real] == 0)
+    assert np.std(moved[real]) == pytest.approx(1e-3, rel=0.3)
+    assert not np.allclose(a, b)  # each seed its own copy
