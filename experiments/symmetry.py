@@ -42,22 +42,59 @@ def active(pairs) -> np.ndarray:
     return pairs[pairs[:, 0] != pairs[:, 1]]
 
 
-def random_errors(body, count: int = RANDOM_LAYOUTS, seed: int = 2) -> np.ndarray:
-    """Mirror errors of `count` layouts of 10 muscles between uniformly random surface
-    vertices (the "random" initial attachments of the scheme)."""
+def random_layouts(body, count: int = RANDOM_LAYOUTS, seed: int = 2) -> list[np.ndarray]:
+    """`count` layouts of 10 muscles between uniformly random surface vertices (the "random"
+    initial attachments of the scheme), inactive muscles left out."""
     surface = np.asarray(body.surface)
     rng = np.random.default_rng(seed)
     picks = surface[rng.integers(0, len(surface), size=(count, gait_muscle.NUM_MUSCLES, 2))]
-    return np.array([meshlib.mirror_pairs_error(body.mesh, active(p)) for p in picks])
+    return [active(p) for p in picks]
 
 
-def one_sided_p(evolved, random, draws: int = DRAWS, seed: int = 3) -> float:
+def random_errors(body, count: int = RANDOM_LAYOUTS, seed: int = 2) -> np.ndarray:
+    """Mirror errors of `random_layouts`."""
+    return np.array([meshlib.mirror_pairs_error(body.mesh, p)
+                     for p in random_layouts(body, count, seed)])
+
+
+def one_sided_p(evolved, random, draws: int = DRAWS, seed: int = 3,
+                greater: bool = False) -> float:
     """The share of means of `len(evolved)` values drawn from `random` that are at or below
-    the mean of `evolved` (small: evolved layouts are more symmetric than chance)."""
+    the mean of `evolved` (small: evolved layouts are more symmetric than chance), or at or
+    above it with `greater`."""
     evolved, random = np.asarray(evolved, float), np.asarray(random, float)
     rng = np.random.default_rng(seed)
     means = random[rng.integers(0, random.size, size=(draws, evolved.size))].mean(axis=1)
+    if greater:
+        return float(np.mean(means >= evolved.mean()))
     return float(np.mean(means <= evolved.mean()))
+
+
+OPPOSED_RADIUS = 0.025  # m: ends this close act on the same place (one edge of the low mesh)
+OPPOSED_DEGREES = 120.0
+
+
+def opposed_pairs(vertices, pairs, radius: float = OPPOSED_RADIUS,
+                  degrees: float = OPPOSED_DEGREES) -> int:
+    """How many pairs of muscles act in opposition: an end of each within `radius` of the
+    other's, and their other ends more than `degrees` apart seen from there (a place pulled
+    two opposite ways, as the paper's leg pulled forward and back)."""
+    x, pairs = np.asarray(vertices, float), np.asarray(pairs)
+    count = 0
+    for i in range(len(pairs)):
+        for j in range(i + 1, len(pairs)):
+            found = False
+            for a in range(2):
+                for b in range(2):
+                    p, q = x[pairs[i, a]], x[pairs[j, b]]
+                    if np.linalg.norm(p - q) > radius:
+                        continue
+                    centre = (p + q) / 2
+                    u, v = x[pairs[i, 1 - a]] - centre, x[pairs[j, 1 - b]] - centre
+                    cos = u @ v / max(np.linalg.norm(u) * np.linalg.norm(v), 1e-12)
+                    found |= cos < np.cos(np.radians(degrees))
+            count += int(found)
+    return count
 
 
 def evolve(seed: int) -> dict:
@@ -76,7 +113,8 @@ def evolve(seed: int) -> dict:
                     "viscosity": config.sim.viscosity}}
 
 
-def report(rows: list[dict], random: np.ndarray, hand: float) -> str:
+def report(rows: list[dict], random: np.ndarray, hand: float, opposed=None,
+           random_opposed=None) -> str:
     e = np.array([r["mirror_error"] for r in rows])
     lo, hi = bootstrap_interval(e)
     sim = rows[0]["sim"]
@@ -93,6 +131,14 @@ def report(rows: list[dict], random: np.ndarray, hand: float) -> str:
                   f"({random.size}): {random.mean():.3f} ± {random.std():.3f}. Hand-placed: "
                   f"{hand:.3f}. One-sided p (evolved mean at or below that of {e.size} random "
                   f"layouts): {one_sided_p(e, random):.3f}."]
+    if opposed is not None:
+        o, ro = np.asarray(opposed, float), np.asarray(random_opposed, float)
+        lines += ["", f"Opposed pairs (ends within {100 * OPPOSED_RADIUS:g} cm, other ends more "
+                      f"than {OPPOSED_DEGREES:g} degrees apart): evolved "
+                      f"{', '.join(str(int(k)) for k in o)} (mean {o.mean():.2f}); random "
+                      f"layouts {ro.mean():.2f} ± {ro.std():.2f}; one-sided p (evolved mean at "
+                      f"or above that of {o.size} random layouts): "
+                      f"{one_sided_p(o, ro, greater=True):.3f}."]
     return "\n".join(lines) + "\n"
 
 
@@ -141,9 +187,13 @@ def main(argv=None):
               flush=True)
     rows = [done[s] for s in sorted(done)]
     body = gait_muscle.body("low")
-    random = random_errors(body)
+    layouts = random_layouts(body)
+    random = np.array([meshlib.mirror_pairs_error(body.mesh, p) for p in layouts])
     hand = meshlib.mirror_pairs_error(body.mesh, np.asarray(body.initial))
-    text = report(rows, random, hand)
+    x = np.asarray(body.mesh.vertices)
+    opposed = [opposed_pairs(x, r["pairs"]) for r in rows]
+    random_opposed = [opposed_pairs(x, p) for p in layouts]
+    text = report(rows, random, hand, opposed, random_opposed)
     (args.out / "symmetry.md").write_text(text)
     plot(rows, random, args.out / "symmetry.png")
     print(text)

@@ -157,3 +157,13 @@ def test_a_perturbed_copy_moves_the_real_vertices_by_the_amplitude_only():
     assert np.all(moved[~real] == 0)
     assert np.std(moved[real]) == pytest.approx(1e-3, rel=0.3)
     assert not np.allclose(a, b)  # each seed its own copy
+
+
+def test_opposed_pairs_are_two_pulls_on_one_place_in_opposite_directions():
+    from experiments import symmetry
+
+    x = np.array([[0.0, 0, 0], [0.1, 0, 0], [-0.1, 0, 0], [0.01, 0, 0], [0.0, 0.1, 0]])
+    assert symmetry.opposed_pairs(x, [[0, 1], [2, 3]]) == 1  # 0 and 3 are 1 cm apart
+    assert symmetry.opposed_pairs(x, [[0, 1], [0, 4]]) == 0  # 90 degrees apart
+    assert symmetry.opposed_pairs(x, [[0, 1], [1, 2]]) == 0  # no end shared
+    assert symmetry.opposed_pairs(x, [[0, 1], [0, 2], [3, 2]]) == 2  # 0-1 against both
