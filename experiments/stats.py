@@ -133,6 +133,22 @@ def material_transitions(rows) -> list[tuple[bool, bool]]:
     return out
 
 
+def jump_sources(rows) -> list[str]:
+    """For each fitness jump (as `material_transitions`), which population's best made it:
+    "material" (a new material with the reference gait) or "gait"."""
+    out = []
+    for before, after in itertools.pairwise(rows):
+        if before.get("resolution") != after.get("resolution"):
+            continue
+        b, a = before.get("best"), after.get("best")
+        if b is None or a is None or b <= 0 or a < JUMP * b:
+            continue
+        gait, material = after.get("gait_best"), after.get("material_best")
+        if gait is not None and material is not None:
+            out.append("material" if material > gait else "gait")
+    return out
+
+
 def resolution_scaling(sweep_dir) -> dict:
     """Collect a Table 1 sweep: `{"cells": [(end, switches)], "seeds": [...],
     "fitness": {cell: [per seed]}, "seconds": {...}, "ratios": [per switch]}` (a seed
@@ -157,6 +173,7 @@ def resolution_scaling(sweep_dir) -> dict:
             "seconds": {c: _seconds(rows[c]) for c in cells},
             "ratios": [r for c in cells for r in switch_ratios(rows[c])],
             "transitions": [t for c in cells for t in material_transitions(rows[c])],
+            "sources": [j for c in cells for j in jump_sources(rows[c])],
         }
     seeds = sorted(per_job)
     return {
@@ -166,6 +183,7 @@ def resolution_scaling(sweep_dir) -> dict:
         "seconds": {c: [per_job[s]["seconds"][c] for s in seeds] for c in cells or []},
         "ratios": [r for s in seeds for r in per_job[s]["ratios"]],
         "transitions": [t for s in seeds for t in per_job[s]["transitions"]],
+        "sources": [j for s in seeds for j in per_job[s]["sources"]],
     }
 
 
@@ -212,6 +230,11 @@ def resolution_scaling_report(data: dict, title: str = "") -> str:
                       f"{np.median(ratios):.2f} [95 % CI {lo:.2f}, {hi:.2f}], range "
                       f"{ratios.min():.2f}-{ratios.max():.2f}."]
     lines += material_report(data["transitions"])
+    if data.get("sources"):
+        k = data["sources"].count("material")
+        lines += [f"Of the {len(data['sources'])} jumps, {k} were the material population's "
+                  f"best (a new material with the reference gait), "
+                  f"{len(data['sources']) - k} the gait population's."]
     return "\n".join(lines) + "\n"
 
 

@@ -136,6 +136,8 @@ def test_material_transitions_pair_fitness_jumps_with_material_changes():
             {"resolution": "med", "best": 3.0, **m(0.9)},  # a switch: left out
             {"resolution": "med", "best": 3.0, **m(0.95)}]  # a new material, no jump
     assert stats.material_transitions(rows) == [(True, True), (False, False), (False, True)]
+    rows[1].update(gait_best=1.0, material_best=1.2)  # the jump was the material's
+    assert stats.jump_sources(rows) == ["material"]
     text = " ".join(stats.material_report(stats.material_transitions(rows)))
     assert "of 3 generation-to-generation steps on one mesh, 1 raised" in text
 
