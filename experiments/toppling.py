@@ -59,11 +59,15 @@ def evolve(seed: int, filter_: str) -> dict:
     start = time.perf_counter()
     state, history = SCHEMES["developmental"].run(jax.random.key(seed), config)
     wall = time.perf_counter() - start
-    robot = robots.best_robot("developmental", SCHEMES["developmental"].best(state, config),
-                              config)
+    best = SCHEMES["developmental"].best(state, config)
+    robot = robots.best_robot("developmental", best, config)
     out, fit = robots.rollout(robot, record_every=RECORD_EVERY)
     mask = np.asarray(robot.mesh.vertex_mask)
     tilt = tilt_degrees(np.asarray(robot.mesh.vertices), out.frames, mask)
+    # the same from the pose after the first cycle: a body that settles onto a face when
+    # first put down is not toppling during its gait
+    settled = config.cycle_period // RECORD_EVERY
+    later = tilt_degrees(out.frames[settled], out.frames[settled:], mask)
     c = out.centroid[: config.steps + 1]
     period = config.cycle_period
     median = float(fitness.cycle_distance(c, period, "median", config.fitness_window))
@@ -71,6 +75,8 @@ def evolve(seed: int, filter_: str) -> dict:
     return {"seed": seed, "filter": filter_, "fitness": fit, "median_distance": median,
             "unfiltered_distance": plain, "max_tilt_degrees": float(tilt.max()),
             "final_tilt_degrees": float(tilt[-1]),
+            "max_tilt_after_first_cycle_degrees": float(later.max()),
+            "genome": best["genome"], "iterations": best["iterations"],
             "toppled": bool(tilt.max() > TOPPLE_DEGREES), "failed": bool(out.failed),
             "num_tets": int(np.sum(np.asarray(robot.mesh.tet_mask))),
             "wall_seconds": wall, "substeps": config.sim.substeps}
