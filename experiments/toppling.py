@@ -12,8 +12,10 @@ growth iterations, 64 tets, 800 steps) at the scheme's simulator settings, and t
 of each run is replayed alone.
 
 Toppled: the body's best-fit rotation from its start (Kabsch, over its real vertices) tips
-its vertical axis by more than `TOPPLE_DEGREES` at some recorded frame (every 10 steps). A
-turn about the vertical is not toppling. The two filters' toppling counts are compared with
+its vertical axis by more than `TOPPLE_DEGREES` at some recorded frame (every 10 steps);
+turned over: by more than `FLIP_DEGREES`. A turn about the vertical is not toppling. The tilt
+from the pose after the first cycle is reported too (a body put down on an edge settles).
+The two filters' counts are compared with
 Fisher's exact test (two-sided). One JSON line per run goes to `OUT/runs.jsonl` (a rerun
 skips what is there); `OUT/toppling.md` is rewritten from all of them.
 """
@@ -34,6 +36,7 @@ from experiments.calibration import slow_test_config
 from softjax.coevo import SCHEMES, developmental, fitness
 
 TOPPLE_DEGREES = 45.0
+FLIP_DEGREES = 90.0  # tipped past its side: turned over
 RECORD_EVERY = 10
 FILTERS = ("median", "none")
 
@@ -88,19 +91,24 @@ def report(rows: list[dict]) -> str:
     lines = ["# Toppling of evolved grown bodies, with and without the low-pass filter", "",
              f"Developmental, the quick preset, {rows[0]['substeps']} substeps; toppled = tipped"
              f" more than {TOPPLE_DEGREES:g} degrees at some frame of the best body's replay.",
-             "", "| filter | seed | toppled | max tilt (deg) | median-filtered distance (cm) | "
-             "unfiltered distance (cm) | tets |", "|---|---:|---|---:|---:|---:|---:|"]
+             "", "| filter | seed | max tilt (deg) | max tilt after the first cycle (deg) | "
+             "median-filtered distance (cm) | unfiltered distance (cm) | tets |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
     for r in sorted(rows, key=lambda r: (r["filter"], r["seed"])):
-        lines.append(f"| {r['filter']} | {r['seed']} | {'yes' if r['toppled'] else 'no'} | "
-                     f"{r['max_tilt_degrees']:.0f} | {100 * r['median_distance']:.2f} | "
+        later = r.get("max_tilt_after_first_cycle_degrees")
+        lines.append(f"| {r['filter']} | {r['seed']} | {r['max_tilt_degrees']:.0f} | "
+                     f"{'-' if later is None else f'{later:.0f}'} | "
+                     f"{100 * r['median_distance']:.2f} | "
                      f"{100 * r['unfiltered_distance']:.2f} | {r['num_tets']} |")
-    counts = {f: [sum(r["toppled"] for r in rows if r["filter"] == f),
-                  sum(r["filter"] == f for r in rows)] for f in FILTERS}
     lines.append("")
-    lines.append("; ".join(f"{f}: {k} of {n} toppled" for f, (k, n) in counts.items()) + ".")
-    if all(n for _, n in counts.values()):
-        table = [[k, n - k] for k, n in counts.values()]
-        lines.append(f"Fisher's exact test (two-sided): p = {fisher_exact(table)[1]:.3f}.")
+    for label, limit in (("toppled", TOPPLE_DEGREES), ("turned over", FLIP_DEGREES)):
+        counts = {f: [sum(r["max_tilt_degrees"] > limit for r in rows if r["filter"] == f),
+                      sum(r["filter"] == f for r in rows)] for f in FILTERS}
+        text = "; ".join(f"{f}: {k} of {n}" for f, (k, n) in counts.items())
+        if all(n for _, n in counts.values()):
+            table = [[k, n - k] for k, n in counts.values()]
+            text += f" (Fisher's exact test, two-sided: p = {fisher_exact(table)[1]:.3f})"
+        lines.append(f"{label} (more than {limit:g} degrees): {text}.")
     return "\n".join(lines) + "\n"
 
 
