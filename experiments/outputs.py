@@ -169,7 +169,8 @@ def _columns(rows) -> list[str]:
 
 
 def read_rows(path) -> list[dict]:
-    """Rows of a metrics.jsonl; a truncated last line (a killed writer) is dropped."""
+    """Rows of a JSON Lines file (metrics.jsonl, an experiment's runs.jsonl); a line cut by a
+    killed writer is dropped."""
     path = Path(path)
     if not path.exists():
         return []
@@ -179,8 +180,20 @@ def read_rows(path) -> list[dict]:
             try:
                 rows.append(json.loads(line))
             except json.JSONDecodeError:
-                break
+                continue
     return rows
+
+
+def append_row(path, row: dict) -> None:
+    """Append `row` as a line of JSON, on a line of its own even after a cut one."""
+    path = Path(path)
+    start = ""
+    if path.exists() and path.stat().st_size:
+        with open(path, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            start = "" if f.read(1) == b"\n" else "\n"
+    with open(path, "a") as f:
+        f.write(start + json.dumps(row) + "\n")
 
 
 def write_text(path, text: str) -> None:

@@ -27,6 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from experiments import outputs
 from experiments.calibration import slow_test_config
 from experiments.stats import bootstrap_interval
 from softjax import mesh as meshlib
@@ -168,20 +169,12 @@ def main(argv=None):
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     store = args.out / "runs.jsonl"
-    done = {}
-    if store.exists():
-        for line in store.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:  # a line cut by a kill
-                continue
-            done[row["seed"]] = row
+    done = {row["seed"]: row for row in outputs.read_rows(store)}
     for seed in args.seeds:
         if seed in done:
             continue
         row = evolve(seed)
-        with open(store, "a") as f:
-            f.write(json.dumps(row) + "\n")
+        outputs.append_row(store, row)
         done[seed] = row
         print(json.dumps({k: row[k] for k in ("seed", "mirror_error", "best_fitness")}),
               flush=True)

@@ -31,7 +31,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from experiments import robots
+from experiments import outputs, robots
 from experiments.calibration import slow_test_config
 from softjax.coevo import SCHEMES, developmental, fitness
 
@@ -120,21 +120,13 @@ def main(argv=None):
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     store = args.out / "runs.jsonl"
-    done = {}
-    if store.exists():
-        for line in store.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            done[(row["filter"], row["seed"])] = row
+    done = {(row["filter"], row["seed"]): row for row in outputs.read_rows(store)}
     for seed in args.seeds:
         for filter_ in args.filters:
             if (filter_, seed) in done:
                 continue
             row = evolve(seed, filter_)
-            with open(store, "a") as f:
-                f.write(json.dumps(row) + "\n")
+            outputs.append_row(store, row)
             done[(filter_, seed)] = row
             print(json.dumps({k: row[k] for k in ("seed", "filter", "toppled",
                                                   "max_tilt_degrees")}), flush=True)

@@ -169,3 +169,15 @@ def test_opposed_pairs_are_two_pulls_on_one_place_in_opposite_directions():
     assert symmetry.opposed_pairs(x, [[0, 1], [0, 4]]) == 0  # 90 degrees apart
     assert symmetry.opposed_pairs(x, [[0, 1], [1, 2]]) == 0  # no end shared
     assert symmetry.opposed_pairs(x, [[0, 1], [0, 2], [3, 2]]) == 2  # 0-1 against both
+
+
+def test_an_experiment_store_keeps_its_rows_after_a_cut_line(tmp_path):
+    from experiments import outputs
+
+    store = tmp_path / "runs.jsonl"
+    outputs.append_row(store, {"seed": 0})
+    with open(store, "a") as f:
+        f.write('{"seed": 1, "mirr')  # a kill mid-line
+    outputs.append_row(store, {"seed": 1})
+    outputs.append_row(store, {"seed": 2})
+    assert outputs.read_rows(store) == [{"seed": 0}, {"seed": 1}, {"seed": 2}]
