@@ -79,13 +79,19 @@ def perturbed(robot: robots.Robot, amplitude: float, seed: int) -> robots.Robot:
         mesh, vertices=mesh.vertices + jnp.asarray(noise, mesh.vertices.dtype)))
 
 
+def at_substeps(robot: robots.Robot, substeps: int) -> robots.Robot:
+    """`robot` at `substeps`, inverted tets not failed (the finer replays count what a body
+    does, not whether a tet flattens on the way)."""
+    return robot._replace(sim=dataclasses.replace(robot.sim, substeps=substeps,
+                                                  fail_on_inversion=False))
+
+
 def ensemble(robot: robots.Robot, substeps: int, size: int,
              amplitude: float = PERTURBATION) -> list[float]:
     """The distances of `size` perturbed copies of `robot` (`perturbed`, seeds 0..size-1)
-    at `substeps`, inverted tets not failed (as the finer replays)."""
-    sim = dataclasses.replace(robot.sim, substeps=substeps, fail_on_inversion=False)
-    return [robots.rollout(perturbed(robot, amplitude, k)._replace(sim=sim))[1]
-            for k in range(size)]
+    at `substeps` (`at_substeps`)."""
+    finer = at_substeps(robot, substeps)
+    return [robots.rollout(perturbed(finer, amplitude, k))[1] for k in range(size)]
 
 
 def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | None = None,
@@ -114,9 +120,7 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
     row["replayed"] = fit
     row["replayed_failed"] = bool(out.failed)
     for k in REPLAY_FACTORS:
-        finer = robot._replace(sim=dataclasses.replace(
-            robot.sim, substeps=k * substeps, fail_on_inversion=False))
-        row[f"at_{k}x"] = robots.rollout(finer)[1]
+        row[f"at_{k}x"] = robots.rollout(at_substeps(robot, k * substeps))[1]
     if ensemble_size:
         for k in (1,) + REPLAY_FACTORS:
             row[f"ensemble_{k}x"] = ensemble(robot, k * substeps, ensemble_size)

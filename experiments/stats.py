@@ -94,20 +94,22 @@ def _summary(run: Path) -> dict | None:
     return summary if summary.get("status") == "complete" else None
 
 
-def _seconds(rows) -> float:
-    return compute_seconds(rows, "stage")
+def _steps(rows, across_switch: bool):
+    """Consecutive metric rows `(before, after, best before, best after)` on one mesh, or
+    across a change of `resolution` with `across_switch`; only where both bests are known
+    and the first is positive."""
+    for before, after in itertools.pairwise(rows):
+        if (before.get("resolution") != after.get("resolution")) != across_switch:
+            continue
+        b, a = before.get("best"), after.get("best")
+        if b is not None and a is not None and b > 0:
+            yield before, after, b, a
 
 
 def switch_ratios(rows) -> list[float]:
     """For each change of `resolution` between consecutive metric rows: the best fitness of
     the first generation on the new mesh over the best of the last on the old one."""
-    out = []
-    for before, after in itertools.pairwise(rows):
-        if before.get("resolution") != after.get("resolution"):
-            b, a = before.get("best"), after.get("best")
-            if b is not None and a is not None and b > 0:
-                out.append(a / b)
-    return out
+    return [a / b for _, _, b, a in _steps(rows, across_switch=True)]
 
 
 MATERIAL_PREFIX = "best_material."
@@ -121,15 +123,11 @@ def material_transitions(rows) -> list[tuple[bool, bool]]:
     `MATERIAL_CHANGE` in some field (Fig. 10's question: do fitness jumps come with new
     materials?)."""
     out = []
-    for before, after in itertools.pairwise(rows):
-        if before.get("resolution") != after.get("resolution"):
-            continue
-        b, a = before.get("best"), after.get("best")
+    for before, after, b, a in _steps(rows, across_switch=False):
         fields = [k for k in after if k.startswith(MATERIAL_PREFIX) and k in before]
-        if b is None or a is None or b <= 0 or not fields:
-            continue
-        moved = max(abs(after[k] - before[k]) for k in fields)
-        out.append((bool(a >= JUMP * b), bool(moved >= MATERIAL_CHANGE)))
+        if fields:
+            moved = max(abs(after[k] - before[k]) for k in fields)
+            out.append((bool(a >= JUMP * b), bool(moved >= MATERIAL_CHANGE)))
     return out
 
 
@@ -137,22 +135,18 @@ def jump_sources(rows) -> list[str]:
     """For each fitness jump (as `material_transitions`), which population's best made it:
     "material" (a new material with the reference gait) or "gait"."""
     out = []
-    for before, after in itertools.pairwise(rows):
-        if before.get("resolution") != after.get("resolution"):
-            continue
-        b, a = before.get("best"), after.get("best")
-        if b is None or a is None or b <= 0 or a < JUMP * b:
-            continue
+    for _, after, b, a in _steps(rows, across_switch=False):
         gait, material = after.get("gait_best"), after.get("material_best")
-        if gait is not None and material is not None:
+        if a >= JUMP * b and gait is not None and material is not None:
             out.append("material" if material > gait else "gait")
     return out
 
 
 def resolution_scaling(sweep_dir) -> dict:
     """Collect a Table 1 sweep: `{"cells": [(end, switches)], "seeds": [...],
-    "fitness": {cell: [per seed]}, "seconds": {...}, "ratios": [per switch]}` (a seed
-    missing a complete sub-run is left out of every cell, so the pairs stay paired)."""
+    "fitness": {cell: [per seed]}, "seconds": {...}, "ratios": [per switch],
+    "transitions": [(jumped, changed)], "sources": [per jump]}` (a seed missing a complete
+    sub-run is left out of every cell, so the pairs stay paired)."""
     jobs = seed_runs(sweep_dir)
     per_job = {}
     cells = None
@@ -170,7 +164,7 @@ def resolution_scaling(sweep_dir) -> dict:
         rows = {cell: outputs.read_rows(path / "metrics.jsonl") for cell, path in runs.items()}
         per_job[int(config["seed"])] = {
             "fitness": {c: summaries[c]["best_fitness_last_generation"] for c in cells},
-            "seconds": {c: _seconds(rows[c]) for c in cells},
+            "seconds": {c: compute_seconds(rows[c], "stage") for c in cells},
             "ratios": [r for c in cells for r in switch_ratios(rows[c])],
             "transitions": [t for c in cells for t in material_transitions(rows[c])],
             "sources": [j for c in cells for j in jump_sources(rows[c])],
@@ -195,6 +189,11 @@ def paired(a, b) -> dict:
             "below": int(np.sum(d < 0)), "p": sign_flip_p(d), "n": int(d.size)}
 
 
+def _sd(a) -> float:
+    """The sample standard deviation (0 for one value)."""
+    return float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+
 def _mm(x: float) -> str:
     return f"{1000 * x:.2f}"
 
@@ -208,9 +207,8 @@ def resolution_scaling_report(data: dict, title: str = "") -> str:
              "mean ± sd |", "|---|---:|---:|---|---:|"]
     for c in cells:
         f, t = np.array(data["fitness"][c]), np.array(data["seconds"][c])
-        sd = lambda a: a.std(ddof=1) if a.size > 1 else 0.0
-        lines.append(f"| {c[0]} | {c[1]} | {_mm(f.mean())} ± {_mm(sd(f))} | "
-                     f"{', '.join(_mm(x) for x in f)} | {t.mean():.1f} ± {sd(t):.1f} |")
+        lines.append(f"| {c[0]} | {c[1]} | {_mm(f.mean())} ± {_mm(_sd(f))} | "
+                     f"{', '.join(_mm(x) for x in f)} | {t.mean():.1f} ± {_sd(t):.1f} |")
     lines += ["", "Switch effect, paired by seed (switched minus static, same end mesh):", "",
               "| End mesh | switches | fitness difference (mm), mean [95 % CI] | seeds +/- | "
               "sign-flip p | wall time, switched / static |", "|---|---:|---:|---:|---:|---:|"]
@@ -265,7 +263,7 @@ def plot_resolution_scaling(data: dict, path) -> None:
     for i, c in enumerate(cells):
         f = 1000 * np.array(data["fitness"][c])
         ax.scatter(np.full(f.size, i), f, s=14, color="0.5", zorder=2)
-        ax.errorbar(i + 0.15, f.mean(), yerr=f.std(ddof=1) if f.size > 1 else 0, fmt="o",
+        ax.errorbar(i + 0.15, f.mean(), yerr=_sd(f), fmt="o",
                     color="C0", capsize=3, zorder=3)
     ax.set_xticks(range(len(cells)), [f"{e}\n{k} switch{'es' if k != 1 else ''}"
                                       for e, k in cells])
@@ -285,7 +283,7 @@ def main(argv=None):
     if not data["seeds"]:
         raise SystemExit(f"{args.sweep_dir}: no seed has every sub-run complete yet")
     report = resolution_scaling_report(data)
-    (args.sweep_dir / "resolution_scaling_stats.md").write_text(report)
+    outputs.write_text(args.sweep_dir / "resolution_scaling_stats.md", report)
     plot_resolution_scaling(data, args.sweep_dir / "resolution_scaling_stats.png")
     print(report)
 

@@ -52,12 +52,6 @@ def random_layouts(body, count: int = RANDOM_LAYOUTS, seed: int = 2) -> list[np.
     return [active(p) for p in picks]
 
 
-def random_errors(body, count: int = RANDOM_LAYOUTS, seed: int = 2) -> np.ndarray:
-    """Mirror errors of `random_layouts`."""
-    return np.array([meshlib.mirror_pairs_error(body.mesh, p)
-                     for p in random_layouts(body, count, seed)])
-
-
 def one_sided_p(evolved, random, draws: int = DRAWS, seed: int = 3,
                 greater: bool = False) -> float:
     """The share of means of `len(evolved)` values drawn from `random` that are at or below
@@ -187,7 +181,7 @@ def main(argv=None):
     opposed = [opposed_pairs(x, r["pairs"]) for r in rows]
     random_opposed = [opposed_pairs(x, p) for p in layouts]
     text = report(rows, random, hand, opposed, random_opposed)
-    (args.out / "symmetry.md").write_text(text)
+    outputs.write_text(args.out / "symmetry.md", text)
     plot(rows, random, args.out / "symmetry.png")
     print(text)
 

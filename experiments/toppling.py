@@ -131,7 +131,7 @@ def main(argv=None):
             print(json.dumps({k: row[k] for k in ("seed", "filter", "toppled",
                                                   "max_tilt_degrees")}), flush=True)
     text = report(list(done.values()))
-    (args.out / "toppling.md").write_text(text)
+    outputs.write_text(args.out / "toppling.md", text)
     print(text)
 
 
