@@ -17,6 +17,12 @@ resolution_scaling DIR` reads them and writes `DIR/resolution_scaling_stats.md` 
   first generation on the finer mesh over that of the last on the coarser one; how often it
   drops, and the median ratio with a bootstrap interval.
 
+`python -m experiments.stats dev_iterations DIR` does the same for a Fig. 14 sweep
+(`experiment=dev_iterations`): per iteration count, the last generation's best fitness
+(mean ± sd), the bodies' size and overflow; and every pair of counts, paired by seed.
+`python -m experiments.stats dev_trajectory DIR` gathers a Fig. 17 sweep: each grammar's
+normalised fitness per stage, and how many stay ahead of or fall behind the limit.
+
 Choices: the bootstrap resamples seeds (the independent unit), 10 000 times, percentile
 intervals; the sign-flip test is exact (all 2^n sign patterns) for n <= 16 seeds. With 5 seeds
 the smallest two-sided p is 2 / 32 = 0.0625, so a p below 0.05 needs 6 or more.
@@ -274,17 +280,176 @@ def plot_resolution_scaling(data: dict, path) -> None:
     plt.close(fig)
 
 
+# -------------------------------------------------------------------- Fig. 14
+def dev_iterations(sweep_dir) -> dict:
+    """Collect a Fig. 14 sweep: `{"counts": [iterations], "seeds": [...], "fitness":
+    {n: [per seed]}, "tets": {n: [...]}, "overflowed": {n: [...]}, "population": P,
+    "max_tets": T}`; a seed missing a complete sub-run is left out (the pairs stay paired)."""
+    jobs = seed_runs(sweep_dir)
+    per_job, counts, sizes = {}, None, None
+    for job in jobs:
+        config = yaml.safe_load((job / "config.yaml").read_text())
+        n_list = [int(n) for n in config["experiment"]["iterations"]]
+        if counts is None:
+            counts = n_list
+            sizes = (int(config["scheme"]["population"]), int(config["scheme"]["max_tets"]))
+        elif n_list != counts:
+            raise ValueError(f"{job} has iterations {n_list}, the sweep's first job {counts}")
+        runs = {n: job / "runs" / f"iterations_{n}" for n in counts}
+        summaries = {n: _summary(path) for n, path in runs.items()}
+        if any(s is None for s in summaries.values()):
+            continue
+        last = {n: outputs.read_rows(path / "metrics.jsonl")[-1] for n, path in runs.items()}
+        per_job[int(config["seed"])] = {
+            "fitness": {n: summaries[n]["best_fitness_last_generation"] for n in counts},
+            "tets": {n: last[n].get("num_tets_mean", float("nan")) for n in counts},
+            "overflowed": {n: last[n].get("overflowed", 0) for n in counts},
+        }
+    seeds = sorted(per_job)
+    counts = counts or []
+    pick = lambda key: {n: [per_job[s][key][n] for s in seeds] for n in counts}
+    return {"counts": counts, "seeds": seeds, "fitness": pick("fitness"), "tets": pick("tets"),
+            "overflowed": pick("overflowed"), "population": sizes[0] if sizes else 0,
+            "max_tets": sizes[1] if sizes else 0}
+
+
+def dev_iterations_report(data: dict) -> str:
+    counts, seeds = data["counts"], data["seeds"]
+    lines = ["# Developmental fitness against growth iterations over seeds (Fig. 14)", "",
+             f"{len(seeds)} seeds ({', '.join(map(str, seeds))}), population "
+             f"{data['population']}, capacity {data['max_tets']} tets. Fitness: the best of the "
+             f"last generation, mm; tets and overflowed bodies: the last generation's.", "",
+             "| Iterations | Fitness (mm), mean ± sd | per seed | Mean tets | Overflowed, mean |",
+             "|---:|---:|---|---:|---:|"]
+    for n in counts:
+        f, t = np.array(data["fitness"][n]), np.array(data["tets"][n], float)
+        o = np.array(data["overflowed"][n], float)
+        lines.append(f"| {n} | {_mm(f.mean())} ± {_mm(_sd(f))} | "
+                     f"{', '.join(_mm(x) for x in f)} | {t.mean():.0f} | "
+                     f"{o.mean():.1f}/{data['population']} |")
+    lines += ["", "More iterations against fewer, paired by seed:", "",
+              "| Iterations | fitness difference (mm), mean [95 % CI] | seeds +/- | "
+              "sign-flip p |", "|---|---:|---:|---:|"]
+    for a, b in itertools.combinations(counts, 2):
+        r = paired(data["fitness"][b], data["fitness"][a])
+        lines.append(f"| {b} vs {a} | {_mm(r['mean'])} [{_mm(r['low'])}, {_mm(r['high'])}] | "
+                     f"{r['above']}/{r['below']} | {r['p']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_dev_iterations(data: dict, path) -> None:
+    import matplotlib.pyplot as plt
+
+    counts = data["counts"]
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for s, seed in enumerate(data["seeds"]):
+        ax.plot(counts, [1000 * data["fitness"][n][s] for n in counts], color="0.6", lw=0.8,
+                marker=".", zorder=2)
+    means = [1000 * np.mean(data["fitness"][n]) for n in counts]
+    sds = [1000 * _sd(np.array(data["fitness"][n])) for n in counts]
+    ax.errorbar(counts, means, yerr=sds, fmt="o-", color="C0", capsize=3, zorder=3)
+    ax.set_xticks(counts)
+    ax.set_xlabel("growth iterations")
+    ax.set_ylabel("best of last generation (mm)")
+    ax.set_title(f"Fig. 14 over {len(data['seeds'])} seeds (grey: seeds; blue: mean ± sd)",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# -------------------------------------------------------------------- Fig. 17
+def dev_trajectory(sweep_dir) -> dict:
+    """Collect a Fig. 17 sweep (`experiment=dev_trajectory`): `{"seeds": [...], "runs":
+    [trajectory.json of each seed]}`, the seeds whose trajectory was written."""
+    runs = {}
+    for job in seed_runs(sweep_dir):
+        try:
+            t = json.loads((job / "trajectory.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        config = yaml.safe_load((job / "config.yaml").read_text())
+        runs[int(config["seed"])] = t
+    seeds = sorted(runs)
+    return {"seeds": seeds, "runs": [runs[s] for s in seeds]}
+
+
+def past_the_limit(runs) -> dict:
+    """Normalised fitness `k` iterations past each run's limit, `{k: [per run]}` (k >= 1,
+    while every run has the stage)."""
+    out = {}
+    k = 1
+    while all(r["iteration_limit"] - 1 + k < len(r["normalised"]) for r in runs):
+        out[k] = [float(r["normalised"][r["iteration_limit"] - 1 + k]) for r in runs]
+        k += 1
+    return out
+
+
+def dev_trajectory_report(data: dict) -> str:
+    runs = data["runs"]
+    limit = sorted({r["iteration_limit"] for r in runs})
+    lines = ["# Fitness along the developmental trajectory over seeds (Fig. 17)", "",
+             f"{len(runs)} evolved grammars (seeds {', '.join(map(str, data['seeds']))}), "
+             f"iteration limit {'/'.join(map(str, limit))}, capacity {runs[0]['max_tets']} "
+             f"tets, {runs[0]['steps']} steps. Normalised fitness: fitness of the body grown "
+             f"n iterations over that at the limit (1 at the limit).", "",
+             "| seed | fitness at the limit (mm) | tets per stage | normalised per stage |",
+             "|---:|---:|---|---|"]
+    for seed, r in zip(data["seeds"], runs, strict=True):
+        lines.append(f"| {seed} | {1000 * r['fitness_at_limit']:.2f} | "
+                     f"{', '.join(str(int(t)) for t in r['num_tets'])} | "
+                     f"{', '.join(f'{x:.2f}' for x in r['normalised'])} |")
+    lines += ["", "Past the limit:", "",
+              "| iterations past the limit | median normalised | above 1 (further) | "
+              "at least 0.5 | below 0.1 |", "|---:|---:|---:|---:|---:|"]
+    for k, v in past_the_limit(runs).items():
+        v = np.array(v)
+        lines.append(f"| {k} | {np.median(v):.2f} | {int(np.sum(v > 1))}/{v.size} | "
+                     f"{int(np.sum(v >= 0.5))}/{v.size} | {int(np.sum(v < 0.1))}/{v.size} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_dev_trajectory(data: dict, path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    for seed, r in zip(data["seeds"], data["runs"], strict=True):
+        past = np.array(r["iterations"]) - r["iteration_limit"]
+        ax.plot(past, np.maximum(np.array(r["normalised"], float), 1e-3), marker=".",
+                lw=1, label=f"seed {seed}")
+    ax.axvline(0, color="0.5", lw=0.8, ls="--")
+    ax.axhline(1, color="0.5", lw=0.8, ls=":")
+    ax.set_yscale("log")
+    ax.set_xlabel("growth iterations past the evolved limit")
+    ax.set_ylabel("fitness / fitness at the limit")
+    ax.set_title(f"Fig. 17 over {len(data['runs'])} grammars", fontsize=9)
+    ax.legend(frameon=False, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# experiment: (collect the sweep, its report, its plot)
+EXPERIMENTS = {
+    "resolution_scaling": (resolution_scaling, resolution_scaling_report,
+                           plot_resolution_scaling),
+    "dev_iterations": (dev_iterations, dev_iterations_report, plot_dev_iterations),
+    "dev_trajectory": (dev_trajectory, dev_trajectory_report, plot_dev_trajectory),
+}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("experiment", choices=["resolution_scaling"])
+    parser.add_argument("experiment", choices=sorted(EXPERIMENTS))
     parser.add_argument("sweep_dir", type=Path)
     args = parser.parse_args(argv)
-    data = resolution_scaling(args.sweep_dir)
+    collect, report_of, plot = EXPERIMENTS[args.experiment]
+    data = collect(args.sweep_dir)
     if not data["seeds"]:
         raise SystemExit(f"{args.sweep_dir}: no seed has every sub-run complete yet")
-    report = resolution_scaling_report(data)
-    outputs.write_text(args.sweep_dir / "resolution_scaling_stats.md", report)
-    plot_resolution_scaling(data, args.sweep_dir / "resolution_scaling_stats.png")
+    report = report_of(data)
+    outputs.write_text(args.sweep_dir / f"{args.experiment}_stats.md", report)
+    plot(data, args.sweep_dir / f"{args.experiment}_stats.png")
     print(report)
 
 

@@ -93,6 +93,40 @@ def test_a_seed_with_an_unfinished_sub_run_is_left_out_of_every_cell(tmp_path):
     assert data["fitness"][("med", 0)] == [1.0, 3.0]  # still paired with med_1's seeds
 
 
+def test_a_fig14_sweep_pairs_iteration_counts_by_seed(tmp_path):
+    fitness = {2: [0.001, 0.002, 0.001], 4: [0.010, 0.001, 0.020]}  # seed 1 gets worse
+    for seed in range(3):
+        job = tmp_path / str(seed)
+        job.mkdir()
+        (job / "config.yaml").write_text(yaml.safe_dump(
+            {"seed": seed, "experiment": {"name": "dev_iterations", "iterations": [2, 4]},
+             "scheme": {"population": 8, "max_tets": 96}}))
+        for n in (2, 4):
+            run = job / "runs" / f"iterations_{n}"
+            run.mkdir(parents=True)
+            (run / "metrics.jsonl").write_text(json.dumps(
+                {"generation": 1, "best": fitness[n][seed], "num_tets_mean": 10.0 * n,
+                 "overflowed": n // 2}) + "\n")
+            (run / "summary.json").write_text(json.dumps(
+                {"status": "complete", "best_fitness_last_generation": fitness[n][seed]}))
+    data = stats.dev_iterations(tmp_path)
+    assert data["seeds"] == [0, 1, 2] and data["counts"] == [2, 4]
+    assert data["fitness"][4] == fitness[4] and data["tets"][4] == [40.0] * 3
+    report = stats.dev_iterations_report(data)
+    # 4 vs 2: +9, -1, +19 mm -> mean +9 mm, 2 seeds up, 1 down
+    assert "| 4 vs 2 | 9.00 [" in report and "| 2/1 |" in report
+    assert "capacity 96 tets" in report and "| 4 | 10.33 ± 9.50 |" in report
+
+
+def test_past_the_limit_reads_each_trajectory_from_its_own_limit():
+    runs = [{"iteration_limit": 2, "normalised": [0.1, 1.0, 3.0, 0.05]},
+            {"iteration_limit": 3, "normalised": [0.0, 0.2, 1.0, 0.4, 0.9]}]
+    # run 0 has two stages past its limit, run 1 two: k = 1, 2 for both
+    assert stats.past_the_limit(runs) == {1: [3.0, 0.4], 2: [0.05, 0.9]}
+    runs[1]["normalised"] = runs[1]["normalised"][:4]  # now one stage past its limit
+    assert stats.past_the_limit(runs) == {1: [3.0, 0.4]}
+
+
 def test_a_folder_without_jobs_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="no numbered job folders"):
         stats.resolution_scaling(tmp_path)

@@ -10,6 +10,7 @@ overflowed colouring misses ("hybrid").
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -68,6 +69,28 @@ def position_rows(model: Model, params: Parameters, h):
     return update
 
 
+UNROLL_COLOURS = 40  # the most colours whose forward Gauss-Seidel pass is unrolled
+
+
+def _sweep(colour, a, table, consts, unroll):
+    """`colour` over the rows of `table` in order, from positions `a`."""
+    return jax.lax.scan(lambda a, row: (colour(a, row, *consts), None), a, table,
+                        unroll=unroll)[0]
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _unrolled_sweep(colour, a, table, *consts):
+    """`_sweep` unrolled; differentiated through the looped one: an unrolled pass costs ~5x
+    the compile and ~2.5x the run time under `jax.grad` (BENCHMARKS.md, '## Colour loop')."""
+    return _sweep(colour, a, table, consts, True)
+
+
+@_unrolled_sweep.defjvp
+def _unrolled_sweep_jvp(colour, primals, tangents):
+    looped = lambda a, table, *consts: _sweep(colour, a, table, consts, 1)
+    return jax.jvp(looped, primals, tangents)
+
+
 def gauss_seidel(model: Model, a, update):
     """Gauss-Seidel over the tet colours: one colour's tets share no vertex, so they are
     solved together exactly; colours go one after another. `a` is the positions `[V, 3, P]`,
@@ -76,11 +99,17 @@ def gauss_seidel(model: Model, a, update):
     def colour(a, row):
         idx = jnp.maximum(row, 0)
         t, d = update(a, idx, (row >= 0) & model.mesh.tet_mask[idx])
-        return a.at[t].add(d), None
+        return a.at[t].add(d)
 
-    # unrolled: a colour's work is small, and the loop's own overhead per colour was most of
-    # a pass (the caterpillar gait, 40 bodies: 0.35 against 0.5-0.6 s per simulated second)
-    return jax.lax.scan(colour, a, model.mesh.tet_colours, unroll=True)[0]
+    table = model.mesh.tet_colours
+    # The forward pass over a short table (the caterpillars: 24-34 colours) is unrolled: the
+    # loop's own overhead per colour costs 4-17 % of a rollout there. A long table (grown
+    # bodies: 48) is looped: unrolled, it compiled 4x slower and ran no faster. A derivative
+    # is always taken through the loop (`_unrolled_sweep`).
+    converted, consts = jax.closure_convert(colour, a, table[0])
+    if table.shape[0] > UNROLL_COLOURS:
+        return _sweep(converted, a, table, consts, 1)
+    return _unrolled_sweep(converted, a, table, *consts)
 
 
 def jacobi(model: Model, a, update):

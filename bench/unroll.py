@@ -1,0 +1,159 @@
+"""The Gauss-Seidel colour loop unrolled, looped, or as the solver does it: compile and run
+time of a caterpillar population (shared mesh, 24-34 colours), a value and gradient through
+a small block, and a batch of grown bodies (one disjoint mesh, 48 colours); writes
+BENCHMARKS.md '## Colour loop'.
+
+This bench patches `physics.solver.gauss_seidel` in one process and times the variants in
+alternation (medians).
+
+    python -m bench.unroll [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from datetime import date
+from pathlib import Path
+
+from bench.physics import machine, median_times_alternating, versions, write_section
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _gauss_seidel(unroll):
+    import jax
+    import jax.numpy as jnp
+
+    def gauss_seidel(model, a, update):
+        def colour(a, row):
+            idx = jnp.maximum(row, 0)
+            t, d = update(a, idx, (row >= 0) & model.mesh.tet_mask[idx])
+            return a.at[t].add(d), None
+
+        return jax.lax.scan(colour, a, model.mesh.tet_colours, unroll=unroll)[0]
+
+    return gauss_seidel
+
+
+def _cases():
+    """`[(name, colours, make)]`: `make()` gives `(fn, args)` traced under the patched loop."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from softjax import gait as gaitlib
+    from softjax import lsystem
+    from softjax import mesh as meshlib
+    from softjax.coevo import developmental, gait_material, schemes
+    from softjax.physics import layout
+
+    cases = []
+    cfg = gait_material.Config()
+    for res in ("low", "medlow", "med"):
+        mesh = gait_material.body(res)
+        pairs = jnp.asarray(meshlib.gait_material_muscles(mesh), jnp.int32)
+        pairs = jnp.broadcast_to(pairs, (12,) + pairs.shape)
+        lower, upper = gait_material._bounds(cfg)
+        gaits = gaitlib.uniform(jax.random.key(1), 12, lower, upper)
+        mid = (np.asarray(gait_material.MATERIAL_LOWER)
+               + np.asarray(gait_material.MATERIAL_UPPER)) / 2
+        mats = jnp.tile(jnp.asarray(mid, jnp.float32), (12, 1))
+
+        def make(mesh=mesh, pairs=pairs, gaits=gaits, mats=mats):
+            return (lambda g, m: schemes.simulate_gaits(mesh, pairs, g, m, 240, cfg.sim)[0],
+                    (gaits, mats))
+
+        cases.append((f"caterpillar {res}, 12 bodies, 240 steps, {cfg.sim.substeps} substeps",
+                      mesh.tet_colours.shape[0], make))
+    from softjax import gradient, physics
+    from softjax.mesh import box
+
+    block = box(3, 2, 1, cell=0.05)
+    x = np.asarray(block.vertices)
+    near = lambda p: int(np.argmin(np.linalg.norm(x - np.asarray(p), axis=1)))
+    block_pairs = jnp.array([[near([0, 0, 0.05]), near([0.15, 0.1, 0.05])],
+                             [near([0.0, 0.1, 0.0]), near([0.15, 0.0, 0.05])]], jnp.int32)
+    smooth = physics.SimConfig(smooth_wave=True, muscle_force=3.0)
+    gait = jnp.array([[40.0, 5.0, 0.5], [30.0, 13.0, 0.4]])
+    material = jnp.array([0.7, 0.8, 0.7, 0.3])
+
+    def make_grad():
+        f = lambda g, m: gradient.distance(g, m, block, block_pairs, 120, smooth)[0]
+        return jax.value_and_grad(f, (0, 1)), (gait, material)
+
+    cases.append(("value and gradient, 0.15 m block, 2 muscles, 120 steps, "
+                  f"{smooth.substeps} substeps", block.tet_colours.shape[0], make_grad))
+    dev = dataclasses.replace(developmental.Config(), population=8, iterations=6, max_tets=64, steps=800)
+    rows = [json.loads(line) for line in open(ROOT / "docs" / "toppling_runs.jsonl")]
+    genomes = np.stack([np.asarray(r["genome"], np.int32) for r in rows[:8]])
+    grown = jax.jit(jax.vmap(lambda g: lsystem.grow(g, 6, dev.capacity)))(genomes).mesh
+
+    def make_dev():
+        return (lambda m: developmental.simulate_grown(m, dev).centroid, (grown,))
+
+    colours = jax.vmap(layout.colour)(grown).tet_colours.shape[1]
+    cases.append((f"8 grown bodies (64 tets), {dev.steps} steps, {dev.sim.substeps} substeps",
+                  colours, make_dev))
+    return cases
+
+
+VARIANTS = ("unrolled", "looped", "default")
+
+
+def run(repeats: int) -> str:
+    import jax
+
+    from softjax import compiler
+    from softjax.physics import solver
+
+    original = solver.gauss_seidel
+    impl = {"unrolled": _gauss_seidel(True), "looped": _gauss_seidel(1), "default": original}
+    lines = ["| case | colours | compile unrolled / looped / default (s) | run unrolled / "
+             "looped / default (s) | looped / unrolled run |",
+             "|---|---:|---:|---:|---:|"]
+    try:
+        for name, colours, make in _cases():
+            compiled, compile_s = {}, {}
+            for label in VARIANTS:
+                solver.gauss_seidel = impl[label]
+                fn, args = make()
+                start = time.perf_counter()
+                exe = compiler.jit(fn).lower(*args).compile()
+                compile_s[label] = time.perf_counter() - start
+                jax.block_until_ready(exe(*args))
+                compiled[label] = exe
+            runs = median_times_alternating(compiled, *args, repeats=repeats)
+            lines.append(f"| {name} | {colours} | "
+                         + " / ".join(f"{compile_s[k]:.1f}" for k in VARIANTS) + " | "
+                         + " / ".join(f"{runs[k]:.2f}" for k in VARIANTS)
+                         + f" | {runs['looped'] / runs['unrolled']:.2f} |")
+            print(lines[-1], flush=True)
+    finally:
+        solver.gauss_seidel = original
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", default=str(ROOT / "BENCHMARKS.md"))
+    args = parser.parse_args(argv)
+    table = run(args.repeats)
+    body = (f"`python -m bench.unroll` ({date.today()}, {machine()}, {versions()}; medians of "
+            f"{args.repeats} alternated runs; compile is one lowering and compilation, "
+            f"through `softjax.compiler.jit`).\n\n"
+            "The Gauss-Seidel pass is a `lax.scan` over the colour table. Unrolled, every "
+            "colour is its own code in the substep; looped, one body is reused. The default "
+            "(`physics.solver.gauss_seidel`) unrolls the forward pass over a table of at most "
+            "`UNROLL_COLOURS` colours (the caterpillars), loops a longer one (grown bodies), "
+            "and is differentiated through the loop (a `custom_jvp`).\n\n" + table + "\n")
+    write_section(args.out, "Colour loop", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    main()
