@@ -215,6 +215,10 @@ class ExperimentConf:
         iterations: dev_iterations' growth iteration counts (the paper's 20, 40, 100).
         trajectory_iterations: dev_trajectory's last developmental stage; None = 1.75 x the
             iteration limit (Fig. 17 runs from 1 to about 35 for a limit of 20).
+        trajectory_max_tets: dev_trajectory's capacity for the stages; None = the scheme's
+            `max_tets`. A larger one gives the stages past the limit room to grow (a body
+            that filled the scheme's capacity at the limit is then grown further than it
+            was evolved; the report says which).
         source_run: dev_trajectory: take the best grammar of this earlier developmental run
             folder (its summary.json) instead of evolving one.
         export_best: also render the best of every sub-run (GIF, STL, ParaView).
@@ -224,6 +228,7 @@ class ExperimentConf:
     grid: list[str] = dataclasses.field(default_factory=lambda: list(TABLE1_GRID))
     iterations: list[int] = dataclasses.field(default_factory=lambda: [20, 40, 100])
     trajectory_iterations: int | None = None
+    trajectory_max_tets: int | None = None
     source_run: str | None = None
     export_best: bool = False
 

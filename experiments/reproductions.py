@@ -228,15 +228,20 @@ def dev_iterations(cfg: DictConfig, run_dir: Path):
 
 
 # -------------------------------------------------------------------- Fig. 17
-def stage_fitness(genome, config, last: int):
+def stage_fitness(genome, config, last: int, max_tets: int | None = None):
     """Fitness of the body grown by `genome` after 1..`last` iterations, `f[last]`, and the
-    number of tets at each stage (the developmental scheme's evaluation at every stage)."""
+    number of tets at each stage (the developmental scheme's evaluation at every stage), in
+    a capacity of `max_tets` tets (default `config.max_tets`)."""
     import jax
 
     from softjax import compiler, lsystem
     from softjax.coevo import developmental
 
-    capacity = lsystem.Capacity(max_tets=config.max_tets, max_iterations=last)
+    max_tets = config.max_tets if max_tets is None else int(max_tets)
+    if max_tets < 1:
+        raise ValueError(f"experiment.trajectory_max_tets must be a positive int, got "
+                         f"{max_tets}")
+    capacity = lsystem.Capacity(max_tets=max_tets, max_iterations=last)
     stages = lsystem.trajectory(np.asarray(genome, np.int32), last, capacity)
     meshes = jax.tree.map(lambda a: a[1:], stages.mesh)
     score = developmental.score(config)
@@ -296,7 +301,8 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path):
     if last < limit:
         raise ValueError(f"experiment.trajectory_iterations={last} is below the iteration "
                          f"limit {limit}")
-    fitness, tets = stage_fitness(best["genome"], config, int(last))
+    max_tets = cfg.experiment.get("trajectory_max_tets") or config.max_tets
+    fitness, tets = stage_fitness(best["genome"], config, int(last), max_tets)
     at_limit = fitness[limit - 1]
     normalised = fitness / at_limit if at_limit > 0 else np.full_like(fitness, np.nan)
     iterations = np.arange(1, last + 1)
@@ -314,7 +320,8 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path):
         "fitness": fitness.tolist(),
         "normalised": normalised.tolist(),
         "steps": config.steps,
-        "max_tets": config.max_tets,
+        "max_tets": int(max_tets),
+        "evolution_max_tets": config.max_tets,
     })
     outputs.plot_curves({"best grammar": (iterations, normalised)}, run_dir / "trajectory.png",
                         "fitness along the developmental trajectory", xlabel="growth iterations",

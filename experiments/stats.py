@@ -390,13 +390,20 @@ def dev_trajectory_report(data: dict) -> str:
     limit = sorted({r["iteration_limit"] for r in runs})
     lines = ["# Fitness along the developmental trajectory over seeds (Fig. 17)", "",
              f"{len(runs)} evolved grammars (seeds {', '.join(map(str, data['seeds']))}), "
-             f"iteration limit {'/'.join(map(str, limit))}, capacity {runs[0]['max_tets']} "
-             f"tets, {runs[0]['steps']} steps. Normalised fitness: fitness of the body grown "
-             f"n iterations over that at the limit (1 at the limit).", "",
-             "| seed | fitness at the limit (mm) | tets per stage | normalised per stage |",
-             "|---:|---:|---|---|"]
+             f"iteration limit {'/'.join(map(str, limit))}, evolved in a capacity of "
+             f"{runs[0].get('evolution_max_tets', runs[0]['max_tets'])} tets, stages grown in "
+             f"{runs[0]['max_tets']}, {runs[0]['steps']} steps. Normalised fitness: fitness of "
+             f"the body grown n iterations over that at the limit (1 at the limit). As "
+             f"evolved: the body at the limit fits the evolution's capacity, so it is the "
+             f"body evolution scored.", "",
+             "| seed | as evolved | fitness at the limit (mm) | in evolution (mm) | "
+             "tets per stage | normalised per stage |", "|---:|---|---:|---:|---|---|"]
     for seed, r in zip(data["seeds"], runs, strict=True):
-        lines.append(f"| {seed} | {1000 * r['fitness_at_limit']:.2f} | "
+        cap = r.get("evolution_max_tets", r["max_tets"])
+        same = r["num_tets"][r["iteration_limit"] - 1] <= cap
+        lines.append(f"| {seed} | {'yes' if same else 'no'} | "
+                     f"{1000 * r['fitness_at_limit']:.2f} | "
+                     f"{1000 * r['evolution_fitness']:.2f} | "
                      f"{', '.join(str(int(t)) for t in r['num_tets'])} | "
                      f"{', '.join(f'{x:.2f}' for x in r['normalised'])} |")
     lines += ["", "Past the limit:", "",

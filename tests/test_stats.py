@@ -215,3 +215,12 @@ def test_an_experiment_store_keeps_its_rows_after_a_cut_line(tmp_path):
     outputs.append_row(store, {"seed": 1})
     outputs.append_row(store, {"seed": 2})
     assert outputs.read_rows(store) == [{"seed": 0}, {"seed": 1}, {"seed": 2}]
+
+
+def test_a_trajectory_capacity_below_one_tet_is_refused():
+    from experiments import reproductions
+    from softjax import lsystem
+    from softjax.coevo import developmental
+
+    with pytest.raises(ValueError, match="trajectory_max_tets must be a positive int, got 0"):
+        reproductions.stage_fitness(lsystem.TABLE2, developmental.Config(), 3, max_tets=0)
