@@ -433,40 +433,27 @@ def _write_result(title: str, lines: list[str]):
     (SLOW_RESULTS / f"{name}.md").write_text(f"## {title}\n" + "\n".join(lines) + "\n")
 
 
+SYMMETRY_SEEDS = (0, 1, 2, 3)  # 2-3 min each on 2 cores
+
+
 @pytest.mark.slow
 def test_gait_muscle_symmetry_of_evolved_attachments():
-    from experiments.calibration import slow_test_config
+    # RESULTS.md's finding over 8 seeds: evolved layouts are no more mirror-symmetric than
+    # random ones (p = 0.24). Here over 4 seeds, by the same statistic (experiments.symmetry):
+    # every run climbs, and the evolved mean is not below random layouts' at p < 0.05.
+    from experiments import symmetry
 
-    config = slow_test_config("gait_muscle", gait_muscle.Config().sim)
-    entry = SCHEMES["gait_muscle"]
-    state, history = entry.run(jax.random.key(1), config)
-    b = gait_muscle.body(config.resolution)
-    evolved = np.asarray(state.attachment.best)
-    evolved = evolved[evolved[:, 0] != evolved[:, 1]]
-    keys = jax.random.split(jax.random.key(2), 200)
-    surface = np.asarray(b.surface)
-    random_errors = []
-    for k in keys:
-        pairs = surface[np.asarray(jax.random.randint(k, (10, 2), 0, len(surface)))]
-        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-        random_errors.append(meshlib.mirror_pairs_error(b.mesh, pairs))
-    evolved_error = meshlib.mirror_pairs_error(b.mesh, evolved)
-    hand_error = meshlib.mirror_pairs_error(b.mesh, np.asarray(b.initial))
-    first_best = history[0]["best"]
-    best_fit = max(m["best"] for m in history)
-    _write_result("gait_muscle: bilateral symmetry of evolved attachments", [
-        f"config: population {config.population}, {2 * config.generations_each} generations "
-        f"(see-saw every {config.switch_every}), {config.steps} steps, low caterpillar, "
-        "seed 1.",
-        f"simulator: {config.sim.substeps} substeps, {config.sim.muscle_force:g} N muscles "
-        "(`gait_muscle.SIM`, chosen in 'gait_muscle: what the fast gaits are').",
-        f"best fitness: generation 0 {first_best:.4f} m, run best {best_fit:.4f} m "
-        f"({best_fit / (config.steps * config.sim.dt):.3f} m/s for a 0.3 m body).",
-        f"mirror_pairs_error (0 = mirror-symmetric, / body width): evolved "
-        f"{evolved_error:.3f}; random layouts {np.mean(random_errors):.3f} +- "
-        f"{np.std(random_errors):.3f} (200 draws); hand-placed {hand_error:.3f}.",
-    ])
-    assert best_fit > first_best
+    rows = [symmetry.evolve(seed) for seed in SYMMETRY_SEEDS]
+    body = gait_muscle.body("low")
+    random = np.array([meshlib.mirror_pairs_error(body.mesh, p)
+                       for p in symmetry.random_layouts(body)])
+    evolved = np.array([r["mirror_error"] for r in rows])
+    p = symmetry.one_sided_p(evolved, random)
+    hand = meshlib.mirror_pairs_error(body.mesh, np.asarray(body.initial))
+    _write_result("gait_muscle: bilateral symmetry of evolved attachments",
+                  symmetry.report(rows, random, hand).splitlines())
+    assert all(r["best_fitness"] > r["first_best"] for r in rows), rows
+    assert p > 0.05, (evolved, random.mean(), p)
 
 
 @pytest.mark.slow
