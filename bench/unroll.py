@@ -1,7 +1,7 @@
 """The Gauss-Seidel colour loop unrolled, looped, or as the solver does it: compile and run
-time of a caterpillar population (shared mesh, 24-34 colours), a value and gradient through
-a small block, and a batch of grown bodies (one disjoint mesh, 48 colours); writes
-BENCHMARKS.md '## Colour loop'.
+time of a caterpillar population (shared mesh, 24-34 colours), one block, a value and
+gradient through a small block, and a batch of grown bodies (one disjoint mesh, 48 colours);
+writes BENCHMARKS.md '## Colour loop'.
 
 This bench patches `physics.solver.gauss_seidel` in one process and times the variants in
 alternation (medians).
@@ -71,6 +71,16 @@ def _cases():
                       mesh.tet_colours.shape[0], make))
     from softjax import gradient, physics
     from softjax.mesh import box
+
+    cube = box(4, 4, 4, cell=0.1)
+    stiff = physics.Material(1.0, 1.0, 0.5, 1.0)
+
+    def make_one():
+        return (lambda m: physics.simulate(m, stiff, 120, config=physics.SimConfig()).centroid,
+                (cube,))
+
+    cases.append((f"one 0.4 m block (4x4x4 cells), 120 steps, {physics.SimConfig().substeps} "
+                  "substeps", cube.tet_colours.shape[0], make_one))
 
     block = box(3, 2, 1, cell=0.05)
     x = np.asarray(block.vertices)
@@ -148,9 +158,10 @@ def main(argv=None):
             f"through `softjax.compiler.jit`).\n\n"
             "The Gauss-Seidel pass is a `lax.scan` over the colour table. Unrolled, every "
             "colour is its own code in the substep; looped, one body is reused. The default "
-            "(`physics.solver.gauss_seidel`) unrolls the forward pass over a table of at most "
-            "`UNROLL_COLOURS` colours (the caterpillars), loops a longer one (grown bodies), "
-            "and is differentiated through the loop (a `custom_jvp`).\n\n" + table + "\n")
+            "(`physics.solver.gauss_seidel`) unrolls the forward pass of a population (P > 1) over "
+            "a table of at most `UNROLL_COLOURS` colours (the caterpillars), loops one body and "
+            "a longer table (grown bodies), and is differentiated through the loop (a "
+            "`custom_jvp`).\n\n" + table + "\n")
     write_section(args.out, "Colour loop", body)
     print(body)
 

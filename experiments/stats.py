@@ -369,6 +369,9 @@ def dev_trajectory(sweep_dir) -> dict:
         except (OSError, json.JSONDecodeError):
             continue
         config = yaml.safe_load((job / "config.yaml").read_text())
+        # a stage that failed, or a limit of fitness 0, is written as null (JSON has no NaN)
+        for key in ("fitness", "normalised"):
+            t[key] = [float("nan") if x is None else float(x) for x in t[key]]
         runs[int(config["seed"])] = t
     seeds = sorted(runs)
     return {"seeds": seeds, "runs": [runs[s] for s in seeds]}
@@ -376,13 +379,18 @@ def dev_trajectory(sweep_dir) -> dict:
 
 def past_the_limit(runs) -> dict:
     """Normalised fitness `k` iterations past each run's limit, `{k: [per run]}` (k >= 1,
-    while every run has the stage)."""
+    while every run has the stage); a failed stage (not finite) counts as 0."""
     out = {}
     k = 1
     while all(r["iteration_limit"] - 1 + k < len(r["normalised"]) for r in runs):
-        out[k] = [float(r["normalised"][r["iteration_limit"] - 1 + k]) for r in runs]
+        v = [float(r["normalised"][r["iteration_limit"] - 1 + k]) for r in runs]
+        out[k] = [x if math.isfinite(x) else 0.0 for x in v]
         k += 1
     return out
+
+
+def _stage(x: float) -> str:
+    return f"{x:.2f}" if math.isfinite(x) else "failed"
 
 
 def dev_trajectory_report(data: dict) -> str:
@@ -405,7 +413,7 @@ def dev_trajectory_report(data: dict) -> str:
                      f"{1000 * r['fitness_at_limit']:.2f} | "
                      f"{1000 * r['evolution_fitness']:.2f} | "
                      f"{', '.join(str(int(t)) for t in r['num_tets'])} | "
-                     f"{', '.join(f'{x:.2f}' for x in r['normalised'])} |")
+                     f"{', '.join(_stage(x) for x in r['normalised'])} |")
     lines += ["", "Past the limit:", "",
               "| iterations past the limit | median normalised | above 1 (further) | "
               "at least 0.5 | below 0.1 |", "|---:|---:|---:|---:|---:|"]

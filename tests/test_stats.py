@@ -125,6 +125,8 @@ def test_past_the_limit_reads_each_trajectory_from_its_own_limit():
     assert stats.past_the_limit(runs) == {1: [3.0, 0.4], 2: [0.05, 0.9]}
     runs[1]["normalised"] = runs[1]["normalised"][:4]  # now one stage past its limit
     assert stats.past_the_limit(runs) == {1: [3.0, 0.4]}
+    runs[0]["normalised"][2] = float("-inf")  # a stage that failed: no distance
+    assert stats.past_the_limit(runs) == {1: [0.0, 0.4]}
 
 
 def test_a_folder_without_jobs_is_named(tmp_path):

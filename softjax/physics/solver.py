@@ -102,12 +102,14 @@ def gauss_seidel(model: Model, a, update):
         return a.at[t].add(d)
 
     table = model.mesh.tet_colours
-    # The forward pass over a short table (the caterpillars: 24-34 colours) is unrolled: the
-    # loop's own overhead per colour costs 4-17 % of a rollout there. A long table (grown
-    # bodies: 48) is looped: unrolled, it compiled 4x slower and ran no faster. A derivative
-    # is always taken through the loop (`_unrolled_sweep`).
+    # The forward pass of a population (P > 1) over a short table (the caterpillars: 24-34
+    # colours) is unrolled: the loop's own overhead per colour costs 4-17 % of a rollout
+    # there. Otherwise it is looped: unrolled, a long table (grown bodies: 48) compiled 4x
+    # slower and ran no faster, and one body (P = 1) compiled up to 5x slower for a few per
+    # cent. A derivative is always taken through the loop (`_unrolled_sweep`).
+    # BENCHMARKS.md, '## Colour loop'.
     converted, consts = jax.closure_convert(colour, a, table[0])
-    if table.shape[0] > UNROLL_COLOURS:
+    if table.shape[0] > UNROLL_COLOURS or a.shape[-1] == 1:
         return _sweep(converted, a, table, consts, 1)
     return _unrolled_sweep(converted, a, table, *consts)
 
