@@ -100,6 +100,13 @@ def _summary(run: Path) -> dict | None:
     return summary if summary.get("status") == "complete" else None
 
 
+def _complete(runs: dict) -> dict | None:
+    """The summaries of a job's sub-run folders `{key: path}`, or None unless all are
+    complete (a seed is then left out of every cell, so the pairs stay paired)."""
+    summaries = {key: _summary(path) for key, path in runs.items()}
+    return None if any(s is None for s in summaries.values()) else summaries
+
+
 def _steps(rows, across_switch: bool):
     """Consecutive metric rows `(before, after, best before, best after)` on one mesh, or
     across a change of `resolution` with `across_switch`; only where both bests are known
@@ -164,8 +171,8 @@ def resolution_scaling(sweep_dir) -> dict:
         elif grid != cells:
             raise ValueError(f"{job} has grid {grid}, the sweep's first job {cells}")
         runs = {cell: job / "runs" / f"{cell[0]}_{cell[1]}" for cell in cells}
-        summaries = {cell: _summary(path) for cell, path in runs.items()}
-        if any(s is None for s in summaries.values()):
+        summaries = _complete(runs)
+        if summaries is None:
             continue
         rows = {cell: outputs.read_rows(path / "metrics.jsonl") for cell, path in runs.items()}
         per_job[int(config["seed"])] = {
@@ -296,8 +303,8 @@ def dev_iterations(sweep_dir) -> dict:
         elif n_list != counts:
             raise ValueError(f"{job} has iterations {n_list}, the sweep's first job {counts}")
         runs = {n: job / "runs" / f"iterations_{n}" for n in counts}
-        summaries = {n: _summary(path) for n, path in runs.items()}
-        if any(s is None for s in summaries.values()):
+        summaries = _complete(runs)
+        if summaries is None:
             continue
         last = {n: outputs.read_rows(path / "metrics.jsonl")[-1] for n, path in runs.items()}
         per_job[int(config["seed"])] = {
