@@ -23,16 +23,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _gauss_seidel(unroll):
-    import jax
-    import jax.numpy as jnp
+    """The solver's Gauss-Seidel pass with the scan's `unroll` fixed, for the forward pass
+    and its derivative alike."""
+    from softjax.physics import solver
 
     def gauss_seidel(model, a, update):
-        def colour(a, row):
-            idx = jnp.maximum(row, 0)
-            t, d = update(a, idx, (row >= 0) & model.mesh.tet_mask[idx])
-            return a.at[t].add(d), None
-
-        return jax.lax.scan(colour, a, model.mesh.tet_colours, unroll=unroll)[0]
+        colour = solver.colour_step(model, update)
+        return solver._sweep(colour, a, model.mesh.tet_colours, (), unroll)
 
     return gauss_seidel
 
@@ -97,7 +94,8 @@ def _cases():
 
     cases.append(("value and gradient, 0.15 m block, 2 muscles, 120 steps, "
                   f"{smooth.substeps} substeps", block.tet_colours.shape[0], make_grad))
-    dev = dataclasses.replace(developmental.Config(), population=8, iterations=6, max_tets=64, steps=800)
+    dev = dataclasses.replace(developmental.Config(), population=8, iterations=6, max_tets=64,
+                              steps=800)
     rows = [json.loads(line) for line in open(ROOT / "docs" / "toppling_runs.jsonl")]
     genomes = np.stack([np.asarray(r["genome"], np.int32) for r in rows[:8]])
     grown = jax.jit(jax.vmap(lambda g: lsystem.grow(g, 6, dev.capacity)))(genomes).mesh

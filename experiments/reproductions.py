@@ -301,7 +301,8 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path):
     if last < limit:
         raise ValueError(f"experiment.trajectory_iterations={last} is below the iteration "
                          f"limit {limit}")
-    max_tets = cfg.experiment.get("trajectory_max_tets") or config.max_tets
+    max_tets = cfg.experiment.trajectory_max_tets
+    max_tets = config.max_tets if max_tets is None else max_tets
     fitness, tets = stage_fitness(best["genome"], config, int(last), max_tets)
     at_limit = fitness[limit - 1]
     normalised = fitness / at_limit if at_limit > 0 else np.full_like(fitness, np.nan)

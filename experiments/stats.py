@@ -349,7 +349,7 @@ def plot_dev_iterations(data: dict, path) -> None:
 
     counts = data["counts"]
     fig, ax = plt.subplots(figsize=(5, 3.4))
-    for s, seed in enumerate(data["seeds"]):
+    for s in range(len(data["seeds"])):
         ax.plot(counts, [1000 * data["fitness"][n][s] for n in counts], color="0.6", lw=0.8,
                 marker=".", zorder=2)
     means = [1000 * np.mean(data["fitness"][n]) for n in counts]

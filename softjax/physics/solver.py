@@ -91,26 +91,34 @@ def _unrolled_sweep_jvp(colour, primals, tangents):
     return jax.jvp(looped, primals, tangents)
 
 
-def gauss_seidel(model: Model, a, update):
-    """Gauss-Seidel over the tet colours: one colour's tets share no vertex, so they are
-    solved together exactly; colours go one after another. `a` is the positions `[V, 3, P]`,
-    `update(a, idx, valid)` gives the rows' vertices and changes."""
+def colour_step(model: Model, update):
+    """One colour of a Gauss-Seidel pass: `(a, row) -> a` with the tets of table row `row`
+    projected together (they share no vertex)."""
 
     def colour(a, row):
         idx = jnp.maximum(row, 0)
         t, d = update(a, idx, (row >= 0) & model.mesh.tet_mask[idx])
         return a.at[t].add(d)
 
-    table = model.mesh.tet_colours
+    return colour
+
+
+def gauss_seidel(model: Model, a, update):
+    """Gauss-Seidel over the tet colours: one colour's tets share no vertex, so they are
+    solved together exactly; colours go one after another. `a` is the positions `[V, 3, P]`,
+    `update(a, idx, valid)` gives the rows' vertices and changes."""
+    colour, table = colour_step(model, update), model.mesh.tet_colours
     # The forward pass of a population (P > 1) over a short table (the caterpillars: 24-34
     # colours) is unrolled: the loop's own overhead per colour costs 4-17 % of a rollout
     # there. Otherwise it is looped: unrolled, a long table (grown bodies: 48) compiled 4x
     # slower and ran no faster, and one body (P = 1) compiled up to 5x slower for a few per
     # cent. A derivative is always taken through the loop (`_unrolled_sweep`).
     # BENCHMARKS.md, '## Colour loop'.
-    converted, consts = jax.closure_convert(colour, a, table[0])
     if table.shape[0] > UNROLL_COLOURS or a.shape[-1] == 1:
-        return _sweep(converted, a, table, consts, 1)
+        return _sweep(colour, a, table, (), 1)
+    # the custom_jvp differentiates its explicit arguments only: the step's closure is
+    # made explicit (`consts`)
+    converted, consts = jax.closure_convert(colour, a, table[0])
     return _unrolled_sweep(converted, a, table, *consts)
 
 
