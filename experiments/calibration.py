@@ -95,9 +95,10 @@ def ensemble(robot: robots.Robot, substeps: int, size: int,
 
 
 def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | None = None,
-              seed: int = 1, viscosity: float | None = None, ensemble_size: int = 0) -> dict:
+              seed: int = 1, viscosity: float | None = None, ensemble_size: int = 0,
+              smooth_wave: bool | None = None) -> dict:
     """Evolve scheme `name` at one setting and replay its best at finer steps;
-    `fail_on_inversion=None` and `viscosity=None` keep the scheme's own. With
+    `fail_on_inversion`, `viscosity` and `smooth_wave` left None keep the scheme's own. With
     `ensemble_size`, also `ensemble_1x`, `ensemble_2x`, ...: the distances of that many
     perturbed copies of the best at each setting (`ensemble`)."""
     base = SCHEMES[name].Config().sim
@@ -105,14 +106,15 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
         fail_on_inversion = base.fail_on_inversion
     sim = dataclasses.replace(base, substeps=substeps, muscle_force=force,
                               fail_on_inversion=fail_on_inversion,
-                              viscosity=base.viscosity if viscosity is None else viscosity)
+                              viscosity=base.viscosity if viscosity is None else viscosity,
+                              smooth_wave=base.smooth_wave if smooth_wave is None else smooth_wave)
     config = slow_test_config(name, sim)
     start = time.perf_counter()
     state, history = SCHEMES[name].run(jax.random.key(seed), config)
     wall = time.perf_counter() - start
     robot = robots.best_robot(name, SCHEMES[name].best(state, config), config)
     row = {"scheme": name, "seed": seed, "substeps": substeps, "muscle_force": force,
-           "viscosity": sim.viscosity,
+           "viscosity": sim.viscosity, "smooth_wave": sim.smooth_wave,
            "fail_on_inversion": fail_on_inversion, "wall_s": round(wall, 1),
            "best_gen0": float(history[0]["best"]),
            "best_evolved": max(float(m["best"]) for m in history)}
@@ -157,16 +159,20 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, nargs="+", default=[1])
     parser.add_argument("--viscosity", type=float,
                         help="SimConfig.viscosity, m^2/s (default: the scheme's own)")
+    parser.add_argument("--smooth-wave", choices=("on", "off"),
+                        help="muscles' square waves with smoothed edges (default: the "
+                             "scheme's own; the gait schemes' are smoothed)")
     parser.add_argument("--ensemble", type=int, default=0, metavar="N",
                         help=f"also replay N copies of the best, each vertex moved by "
                              f"{PERTURBATION:g} m, at every setting (chaotic motion)")
     args = parser.parse_args(argv)
     flag = None if args.fail_on_inversion is None else args.fail_on_inversion == "on"
+    smooth = None if args.smooth_wave is None else args.smooth_wave == "on"
     rows = []
     for substeps, force in args.settings:
         for seed in args.seeds:
             row = calibrate(args.scheme, substeps, force, flag, seed, args.viscosity,
-                            args.ensemble)
+                            args.ensemble, smooth)
             print(json.dumps(row), flush=True)
             rows.append(row)
     print("| seed | substeps | muscle force | fail_on_inversion | evolution wall s "

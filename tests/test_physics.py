@@ -1,6 +1,7 @@
 """The XPBD solver against what physics says, and its fast paths against plain references."""
 
 import dataclasses
+import types
 
 import jax
 import jax.numpy as jnp
@@ -285,6 +286,30 @@ def test_square_wave_semantics():
     far = (np.abs(u - 5) > 2) & (np.abs(u - 10) > 2) & (np.asarray(t) > 8)  # off the edges
     np.testing.assert_allclose(smooth[far], on[far], atol=0.05)
     assert 0.3 < smooth[25] < 0.7 and 0.3 < smooth[30] < 0.7  # half-way at each edge
+
+
+def test_smoothed_stiffness_cycle_follows_the_cycle_off_its_edges():
+    # With `smooth_wave` the cycle's switches take a few steps instead of one: the factor
+    # stays within [low, 1], equals the hard cycle away from the switches and is half-way
+    # through each switch at it.
+    from softjax.physics import actuation
+
+    cycle = physics.StiffnessCycle(200.0, 0.8)
+    t = jnp.arange(600.0)
+
+    def factor(smooth):
+        cfg = physics.SimConfig(smooth_wave=smooth, wave_temperature=2.0)
+        model = types.SimpleNamespace(cycle=cycle, config=cfg)
+        return np.asarray(jax.vmap(lambda s: actuation.stiffness_factor(model, s))(t))
+
+    hard, smooth = factor(False), factor(True)
+    u = np.asarray(t) % 100
+    far = (np.minimum(u, 100 - u) > 12) & (np.asarray(t) > 20)
+    np.testing.assert_allclose(smooth[far], hard[far], atol=2e-3)
+    assert smooth.min() >= 0.8 - 1e-6 and smooth.max() <= 1.0 + 1e-6
+    assert np.all(np.abs(np.diff(smooth)) < 0.05)  # no jump: at most 1/4 of the swing a step
+    for edge in (300, 400):
+        assert 0.85 < smooth[edge] < 0.95
 
 
 def _materials():
@@ -638,17 +663,19 @@ def ventral_wave(body, force=2.0):
 
 
 def test_a_ventral_wave_crawls_and_is_converged():
-    # Muscles that move a body are a feature: a travelling wave along the belly crawls the
-    # caterpillar forward by more than 1 cm in 10 s, the same distance (within 15 % + 2 mm,
-    # the fidelity goal) at twice the substeps. It takes a viscous material: without one the
-    # ringing of the muscles' vertices makes the distance wander with the step (2 N: 1.3 /
-    # 1.6 / 0.8 / 1.5 cm at 32 / 64 / 96 / 128). Measured (float64, 4 N, viscosity 0.5):
-    # 8.88 / 8.42 / 8.17 cm at 32 / 64 / 128 substeps (BENCHMARKS.md, "Fidelity").
+    # Muscles that move a body are a feature: a travelling wave along the belly of muscles
+    # switched instantly (`smooth_wave=False`, as PhysX switches them) crawls the caterpillar
+    # forward by more than 1 cm in 10 s, the same distance (within 15 % + 2 mm, the fidelity
+    # goal) at twice the substeps. It takes a viscous material: without one the ringing of
+    # the muscles' vertices makes the distance wander with the step (2 N: 1.3 / 1.6 / 0.8 /
+    # 1.5 cm at 32 / 64 / 96 / 128). Measured (float64, 4 N, viscosity 0.5): 8.88 / 8.42 /
+    # 8.17 cm at 32 / 64 / 128 substeps (BENCHMARKS.md, "Fidelity"). With the gait schemes'
+    # smoothed edges the same wave moves about 1 mm: it crawls by the kicks of the switches.
     from softjax.mesh import caterpillar
 
     body = caterpillar("low")
     muscles, cfg = ventral_wave(body, force=4.0)
-    cfg = dataclasses.replace(cfg, viscosity=0.5)
+    cfg = dataclasses.replace(cfg, viscosity=0.5, smooth_wave=False)
     material = physics.Material(1.0, 1.0, 0.8, 0.1)
     runs = [sim(body, material, 600, muscles=muscles, config=dataclasses.replace(cfg, substeps=n))
             for n in (cfg.substeps, 2 * cfg.substeps)]

@@ -562,15 +562,16 @@ def test_gait_material_refined_run_beats_plain_run_on_the_smoothed_objective():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("name", ["gait_muscle", "gait_material"])
-def test_evolved_gait_survives_finer_time_steps_at_the_default_sim(name):
-    # What the gait schemes' SIM was chosen for (RESULTS, "Which setting gives converged
-    # gaits"): the best robot of the slow test's run, replayed alone at 2x and 4x the
-    # substeps, still covers 80 % of its distance (the fidelity goal), and none of it fails.
+def test_evolved_gait_survives_finer_time_steps_at_the_default_sim(name, seed):
+    # What the gait schemes' SIM was chosen for (docs/physics.md, "Defaults"): the best
+    # robot of the slow test's run, replayed alone at 2x and 4x the substeps, still covers
+    # 80 % of its distance (the fidelity goal), for each of 3 seeds, and none of it fails.
     from experiments import calibration
 
     sim = SCHEMES[name].Config().sim
-    row = calibration.calibrate(name, sim.substeps, sim.muscle_force)
+    row = calibration.calibrate(name, sim.substeps, sim.muscle_force, seed=seed)
     assert not row["replayed_failed"]
     assert row["best_evolved"] > row["best_gen0"]
     for k in calibration.REPLAY_FACTORS:

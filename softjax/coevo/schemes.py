@@ -35,12 +35,14 @@ from softjax import physics, sharding
 from softjax.coevo import operators as ops
 from softjax.coevo import strategy
 
-GAIT_SIM = physics.SimConfig(substeps=32, muscle_force=1.0, viscosity=0.5)
-"""The gait schemes' simulator settings: 32 substeps, 1 N muscles, a material viscosity of
-0.5 m²/s. A muscle pulls on single vertices (the lightest weigh about 1 g on the low
-caterpillar), and without the viscosity the ringing it starts makes evolved distances change
-with the step; with it they mostly hold at 4x the substeps (RESULTS.md, "Read this first";
-docs/physics.md, "Defaults")."""
+GAIT_SIM = physics.SimConfig(substeps=32, muscle_force=1.0, viscosity=0.5, smooth_wave=True)
+"""The gait schemes' simulator settings: 32 substeps, 1 N muscles whose square waves rise and
+fall over a few steps (`smooth_wave`, edges about 8 steps from 10 to 90 %), and a material
+viscosity of 0.5 m²/s. A muscle pulls on single vertices (the lightest weigh about 1 g on the
+low caterpillar); an instant step of its force, or the ringing it starts, moves a body by
+amounts that change with the step, and evolution finds them. With both, evolved gaits keep
+80 % of their distance at 4x the substeps (docs/physics.md, "Defaults"; RESULTS.md, "Read
+this first")."""
 
 
 class Robot(NamedTuple):

@@ -31,11 +31,18 @@ def smooth_square_wave(t, period, phase, duty, temperature):
 
 
 def stiffness_factor(model: Model, t):
-    """The stiffness cycle's factor at step `t`: 1, or `cycle.low` in a period's second half."""
-    if model.cycle is None:
+    """The stiffness cycle's factor at step `t`: 1, or `cycle.low` in a period's second half;
+    with `config.smooth_wave`, the switches are the smoothed square wave's edges (about
+    `wave_temperature` steps wide) instead of jumps."""
+    cycle, cfg = model.cycle, model.config
+    if cycle is None:
         return 1.0
-    in_low = jnp.mod(t, model.cycle.period) >= model.cycle.period / 2
-    return jnp.where(in_low, model.cycle.low, 1.0)
+    if cfg.smooth_wave:
+        half = cycle.period / 2
+        in_low = smooth_square_wave(t, cycle.period, half, 0.5, cfg.wave_temperature)
+        return 1.0 - (1.0 - cycle.low) * in_low
+    in_low = jnp.mod(t, cycle.period) >= cycle.period / 2
+    return jnp.where(in_low, cycle.low, 1.0)
 
 
 def muscle_accelerations(model: Model, x, t):
