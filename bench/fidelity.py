@@ -202,7 +202,9 @@ def readme_gait(body):
 def robots():
     """The reference robots: `(name, mesh, material, muscles, cycle, steps, config)`."""
     body = caterpillar("low")
-    plain = dataclasses.replace(gait_material.SIM, viscosity=0.0)  # the viscosity table adds it
+    # muscles switched instantly unless a row says "smoothed edges" (gait_material.SIM's);
+    # the viscosity table adds a viscosity
+    plain = dataclasses.replace(gait_material.SIM, viscosity=0.0, smooth_wave=False)
     out = [("caterpillar (README gait)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
             readme_gait(body), None, 600, plain)]
     belly = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
@@ -212,6 +214,12 @@ def robots():
     out.append(("caterpillar (ventral wave, 4 N, viscosity 0.5)", body,
                 physics.Material(1.0, 1.0, 0.8, 0.1), belly, None, 600,
                 dataclasses.replace(plain, muscle_force=4.0, viscosity=0.5)))
+    out.append(("caterpillar (README gait, gait_material.SIM: smoothed edges, viscosity 0.5)",
+                body, physics.Material(1.0, 1.0, 0.8, 0.1), readme_gait(body), None, 600,
+                gait_material.SIM))
+    out.append(("caterpillar (ventral wave, 4 N, smoothed edges, viscosity 0.5)", body,
+                physics.Material(1.0, 1.0, 0.8, 0.1), belly, None, 600,
+                dataclasses.replace(gait_material.SIM, muscle_force=4.0)))
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
              ("Table 2, 20 iterations", TABLE2, 20, 1024)]
