@@ -354,8 +354,9 @@ def render(sag, cant, motion, visc, cost, substeps) -> str:
         out.append(f"| {r['cell']} m | {r['tets']} | {1000 * r['euler_bernoulli']:.2f} mm | "
                    f"{1000 * r['static']:.2f} mm | {vals} |")
     out.append("\n### Distance travelled against the substeps (float64)\n")
-    out.append("The caterpillar runs its scheme's `SimConfig` (muscle force included) without "
-               "its viscosity unless the row says so (the table after this one adds it) for 600 "
+    out.append("The caterpillar runs its scheme's `SimConfig` (muscle force included) with "
+               "its muscles switched instantly and without its viscosity unless the row says "
+               "so (the table after this one adds it) for 600 "
                "frames; grown bodies the developmental default for 800 frames under the "
                "stiffness cycle (200 frames, 100 % / 80 %). In brackets: the smallest tet "
                "volume reached over the rest volume (below 0: a tet turned inside out).\n")
