@@ -85,7 +85,8 @@ class Muscles:
     """Linear actuators between vertex pairs, each driven by a square wave.
 
     Times are counted in simulator steps (`dt` each). A muscle is on at step `t` when
-    `t >= phase` and `(t - phase) mod period < duty * period`.
+    `t >= phase` and `(t - phase) mod period < duty * period`; with `SimConfig.smooth_wave`
+    (the gait schemes') it rises and falls over a few steps around those edges.
 
     Attributes:
         pairs: attachment vertices `i32[num_muscles, 2]`.
@@ -173,8 +174,11 @@ class SimConfig:
         omega: Jacobi relaxation factor (the averaged corrections are scaled by
             `omega / n`, `n` the most tets at any of a tet's vertices).
         ground: whether the z = 0 ground plane exists (static).
-        smooth_wave: use the sigmoid-smoothed square wave (for gradients) (static).
-        wave_temperature: width of the smoothed edges, steps.
+        smooth_wave: the muscles' square waves and the stiffness cycle's switches with
+            smoothed edges (`actuation.smooth_square_wave`) instead of jumps: the gait
+            schemes' setting (docs/physics.md, "Muscles and the stiffness cycle") and what
+            gradients in period, phase and duty need (static).
+        wave_temperature: width of the smoothed edges, steps (10 to 90 % in about 4x it).
         solver: "gauss_seidel" (graph-coloured, needs a complete `mesh.tet_colours`),
             "hybrid" (Gauss-Seidel over the colour table, then averaged Jacobi over the
             valid tets missing from it, for colourings made in `jit`, which can overflow) or
