@@ -104,8 +104,17 @@ def evolve(seed: int) -> dict:
             "best_fitness": float(max(m["best"] for m in history)),
             "first_best": float(history[0]["best"]), "pairs": pairs.tolist(),
             "wall_seconds": time.perf_counter() - start,
-            "sim": {"substeps": config.sim.substeps, "muscle_force": config.sim.muscle_force,
-                    "viscosity": config.sim.viscosity}}
+            "sim": sim_summary(config.sim)}
+
+
+def sim_summary(sim) -> dict:
+    """The simulator settings a run's row records (a rerun refuses rows made at others)."""
+    return {"substeps": sim.substeps, "muscle_force": sim.muscle_force,
+            "viscosity": sim.viscosity, "smooth_wave": sim.smooth_wave}
+
+
+EDGES = {True: "smoothed muscle edges", False: "muscles switched instantly",
+         None: "muscles switched instantly (rows before 2026-12-22)"}
 
 
 def report(rows: list[dict], random: np.ndarray, hand: float, opposed=None,
@@ -117,7 +126,8 @@ def report(rows: list[dict], random: np.ndarray, hand: float, opposed=None,
         "# Gait-Muscle: are evolved attachments bilaterally symmetric?", "",
         f"{len(rows)} seeds of the slow test's run (population 16, 2 x 20 generations, 400 "
         f"steps, low caterpillar; {sim['substeps']} substeps, {sim['muscle_force']:g} N, "
-        f"viscosity {sim['viscosity']:g} m²/s). Mirror error: 0 = symmetric, in body widths.",
+        f"{EDGES[sim.get('smooth_wave')]}, viscosity {sim['viscosity']:g} m²/s). Mirror "
+        f"error: 0 = symmetric, in body widths.",
         "", "| seed | mirror error | active muscles | best fitness (mm) |", "|---:|---:|---:|---:|"]
     lines += [f"| {r['seed']} | {r['mirror_error']:.3f} | {r['active_muscles']} | "
               f"{1000 * r['best_fitness']:.2f} |" for r in rows]
@@ -164,6 +174,11 @@ def main(argv=None):
     args.out.mkdir(parents=True, exist_ok=True)
     store = args.out / "runs.jsonl"
     done = {row["seed"]: row for row in outputs.read_rows(store)}
+    sim = sim_summary(gait_muscle.Config().sim)
+    other = sorted(seed for seed, row in done.items() if row.get("sim") != sim)
+    if other:
+        raise SystemExit(f"{store} holds seeds {other} run at other settings than gait_muscle's "
+                         f"own ({sim}): give another --out")
     for seed in args.seeds:
         if seed in done:
             continue

@@ -207,6 +207,19 @@ def test_opposed_pairs_are_two_pulls_on_one_place_in_opposite_directions():
     assert symmetry.opposed_pairs(x, [[0, 1], [0, 2], [3, 2]]) == 2  # 0-1 against both
 
 
+def test_symmetry_refuses_to_mix_runs_of_other_settings(tmp_path):
+    # Rows resumed from --out must be of gait_muscle's own settings, or the report would pool
+    # two physics (the rows before 2026-12-22 switched their muscles instantly).
+    from experiments import outputs, symmetry
+    from softjax.coevo import gait_muscle
+
+    own = symmetry.sim_summary(gait_muscle.Config().sim)
+    outputs.append_row(tmp_path / "runs.jsonl",
+                       {"seed": 3, "sim": dict(own, smooth_wave=not own["smooth_wave"])})
+    with pytest.raises(SystemExit, match=r"seeds \[3\] run at other settings"):
+        symmetry.main(["--seeds", "3", "--out", str(tmp_path)])
+
+
 def test_an_experiment_store_keeps_its_rows_after_a_cut_line(tmp_path):
     from experiments import outputs
 
