@@ -101,13 +101,10 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
     `fail_on_inversion`, `viscosity` and `smooth_wave` left None keep the scheme's own. With
     `ensemble_size`, also `ensemble_1x`, `ensemble_2x`, ...: the distances of that many
     perturbed copies of the best at each setting (`ensemble`)."""
-    base = SCHEMES[name].Config().sim
-    if fail_on_inversion is None:
-        fail_on_inversion = base.fail_on_inversion
-    sim = dataclasses.replace(base, substeps=substeps, muscle_force=force,
-                              fail_on_inversion=fail_on_inversion,
-                              viscosity=base.viscosity if viscosity is None else viscosity,
-                              smooth_wave=base.smooth_wave if smooth_wave is None else smooth_wave)
+    given = dict(fail_on_inversion=fail_on_inversion, viscosity=viscosity,
+                 smooth_wave=smooth_wave)
+    sim = dataclasses.replace(SCHEMES[name].Config().sim, substeps=substeps, muscle_force=force,
+                              **{k: v for k, v in given.items() if v is not None})
     config = slow_test_config(name, sim)
     start = time.perf_counter()
     state, history = SCHEMES[name].run(jax.random.key(seed), config)
@@ -115,7 +112,7 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
     robot = robots.best_robot(name, SCHEMES[name].best(state, config), config)
     row = {"scheme": name, "seed": seed, "substeps": substeps, "muscle_force": force,
            "viscosity": sim.viscosity, "smooth_wave": sim.smooth_wave,
-           "fail_on_inversion": fail_on_inversion, "wall_s": round(wall, 1),
+           "fail_on_inversion": sim.fail_on_inversion, "wall_s": round(wall, 1),
            "best_gen0": float(history[0]["best"]),
            "best_evolved": max(float(m["best"]) for m in history)}
     out, fit = robots.rollout(robot)

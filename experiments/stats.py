@@ -92,6 +92,25 @@ def seed_runs(sweep_dir) -> list[Path]:
     return jobs
 
 
+def _agreeing_jobs(sweep_dir, what: str, read):
+    """Each job of a sweep (`seed_runs`) as `(job, config, read(config))`, the job's
+    `config.yaml` loaded; `read` picks the experiment's layout (`what`), which every job must
+    share with the first, or the cells of different jobs would not pair.
+
+    Raises:
+        ValueError: a job whose `read(config)` differs from the first job's.
+    """
+    first = None
+    for job in seed_runs(sweep_dir):
+        config = yaml.safe_load((job / "config.yaml").read_text())
+        value = read(config)
+        if first is None:
+            first = value
+        elif value != first:
+            raise ValueError(f"{job} has {what} {value}, the sweep's first job {first}")
+        yield job, config, value
+
+
 def _summary(run: Path) -> dict | None:
     try:
         summary = json.loads((run / "summary.json").read_text())
@@ -160,16 +179,10 @@ def resolution_scaling(sweep_dir) -> dict:
     "fitness": {cell: [per seed]}, "seconds": {...}, "ratios": [per switch],
     "transitions": [(jumped, changed)], "sources": [per jump]}` (a seed missing a complete
     sub-run is left out of every cell, so the pairs stay paired)."""
-    jobs = seed_runs(sweep_dir)
     per_job = {}
     cells = None
-    for job in jobs:
-        config = yaml.safe_load((job / "config.yaml").read_text())
-        grid = parse_grid(config["experiment"]["grid"])
-        if cells is None:
-            cells = grid
-        elif grid != cells:
-            raise ValueError(f"{job} has grid {grid}, the sweep's first job {cells}")
+    for job, config, cells in _agreeing_jobs(
+            sweep_dir, "grid", lambda c: parse_grid(c["experiment"]["grid"])):
         runs = {cell: job / "runs" / f"{cell[0]}_{cell[1]}" for cell in cells}
         summaries = _complete(runs)
         if summaries is None:
@@ -292,16 +305,11 @@ def dev_iterations(sweep_dir) -> dict:
     """Collect a Fig. 14 sweep: `{"counts": [iterations], "seeds": [...], "fitness":
     {n: [per seed]}, "tets": {n: [...]}, "overflowed": {n: [...]}, "population": P,
     "max_tets": T}`; a seed missing a complete sub-run is left out (the pairs stay paired)."""
-    jobs = seed_runs(sweep_dir)
     per_job, counts, sizes = {}, None, None
-    for job in jobs:
-        config = yaml.safe_load((job / "config.yaml").read_text())
-        n_list = [int(n) for n in config["experiment"]["iterations"]]
-        if counts is None:
-            counts = n_list
+    for job, config, counts in _agreeing_jobs(
+            sweep_dir, "iterations", lambda c: [int(n) for n in c["experiment"]["iterations"]]):
+        if sizes is None:  # the first job's
             sizes = (int(config["scheme"]["population"]), int(config["scheme"]["max_tets"]))
-        elif n_list != counts:
-            raise ValueError(f"{job} has iterations {n_list}, the sweep's first job {counts}")
         runs = {n: job / "runs" / f"iterations_{n}" for n in counts}
         summaries = _complete(runs)
         if summaries is None:

@@ -118,6 +118,27 @@ def test_a_fig14_sweep_pairs_iteration_counts_by_seed(tmp_path):
     assert "capacity 96 tets" in report and "| 4 | 10.33 ± 9.50 |" in report
 
 
+def test_a_sweep_whose_jobs_differ_in_layout_is_refused(tmp_path):
+    # Cells are paired across jobs: a job with another grid (Table 1) or other iteration
+    # counts (Fig. 14) than the first job's is named, not silently pooled.
+    (tmp_path / "table1").mkdir()
+    sweep = _sweep(tmp_path / "table1", {"low_0": [1.0, 1.0], "med_0": [1.0, 2.0],
+                                         "med_1": [1.0, 2.0]})
+    config = yaml.safe_load((sweep / "1" / "config.yaml").read_text())
+    config["experiment"]["grid"] = ["low:0", "med:0"]
+    (sweep / "1" / "config.yaml").write_text(yaml.safe_dump(config))
+    with pytest.raises(ValueError, match="has grid .* the sweep's first job"):
+        stats.resolution_scaling(sweep)
+    for seed, counts in enumerate(([2, 4], [2, 3])):
+        job = tmp_path / "fig14" / str(seed)
+        job.mkdir(parents=True)
+        (job / "config.yaml").write_text(yaml.safe_dump(
+            {"seed": seed, "experiment": {"name": "dev_iterations", "iterations": counts},
+             "scheme": {"population": 8, "max_tets": 96}}))
+    with pytest.raises(ValueError, match=r"has iterations \[2, 3\], the sweep's first job"):
+        stats.dev_iterations(tmp_path / "fig14")
+
+
 def test_past_the_limit_reads_each_trajectory_from_its_own_limit():
     runs = [{"iteration_limit": 2, "normalised": [0.1, 1.0, 3.0, 0.05]},
             {"iteration_limit": 3, "normalised": [0.0, 0.2, 1.0, 0.4, 0.9]}]

@@ -30,30 +30,29 @@ def smooth_square_wave(t, period, phase, duty, temperature):
     return on * jax.nn.sigmoid((t - phase) / temperature + 2.0)
 
 
+def drive(config, t, period, phase, duty):
+    """The square wave at step `t`, or with `config.smooth_wave` its smoothed version (edges
+    about `config.wave_temperature` steps wide): what muscles and the stiffness cycle follow."""
+    if config.smooth_wave:
+        return smooth_square_wave(t, period, phase, duty, config.wave_temperature)
+    return square_wave(t, period, phase, duty)
+
+
 def stiffness_factor(model: Model, t):
-    """The stiffness cycle's factor at step `t`: 1, or `cycle.low` in a period's second half;
-    with `config.smooth_wave`, the switches are the smoothed square wave's edges (about
-    `wave_temperature` steps wide) instead of jumps."""
-    cycle, cfg = model.cycle, model.config
+    """The stiffness cycle's factor at step `t`: 1, or `cycle.low` in a period's second half
+    (a `drive` of duty 0.5 delayed by half a period)."""
+    cycle = model.cycle
     if cycle is None:
         return 1.0
-    if cfg.smooth_wave:
-        half = cycle.period / 2
-        in_low = smooth_square_wave(t, cycle.period, half, 0.5, cfg.wave_temperature)
-        return 1.0 - (1.0 - cycle.low) * in_low
-    in_low = jnp.mod(t, cycle.period) >= cycle.period / 2
-    return jnp.where(in_low, cycle.low, 1.0)
+    in_low = drive(model.config, t, cycle.period, cycle.period / 2, 0.5)
+    return cycle.low * in_low + (1.0 - in_low)  # exactly `low` and 1 for a hard wave
 
 
 def muscle_accelerations(model: Model, x, t):
     """Equal and opposite forces along the line between each firing muscle's two vertices,
     as accelerations `[V, 3, P]` (held for the frame: muscles switch per step, as in PhysX)."""
     m, cfg = model.muscles, model.config
-    if cfg.smooth_wave:
-        on = smooth_square_wave(t, m.period, m.phase, m.duty, cfg.wave_temperature)
-    else:
-        on = square_wave(t, m.period, m.phase, m.duty)
-    on = on * m.active  # [M, P]
+    on = drive(cfg, t, m.period, m.phase, m.duty) * m.active  # [M, P]
     body = jnp.arange(x.shape[-1])[None, :]
     a, b = m.pairs[:, 0], m.pairs[:, 1]  # [M, P]
     d = x[b, :, body] - x[a, :, body]  # [M, P, 3]
