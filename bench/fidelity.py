@@ -220,6 +220,14 @@ def robots():
     out.append(("caterpillar (ventral wave, 4 N, smoothed edges, viscosity 0.5)", body,
                 physics.Material(1.0, 1.0, 0.8, 0.1), belly, None, 600,
                 dataclasses.replace(gait_material.SIM, muscle_force=4.0)))
+    # the Motion goal at the gait setting: a soft body (stiffness 0.3), 1 N, one segment
+    # pulling at a time (duty 1/4, period 60), the wave either way along the belly
+    soft = physics.Material(0.3, 0.3, 0.8, 0.1)
+    for label, order in (("tail to head", -SEGMENT % 4), ("head to tail", SEGMENT)):
+        wave = physics.Muscles.create(caterpillar_ventral_muscles(body), period=60.0,
+                                      phase=order * 15.0, duty=0.25)
+        out.append((f"soft caterpillar (stiffness 0.3, ventral wave {label}, 1 N, duty 1/4, "
+                    f"gait_material.SIM)", body, soft, wave, None, 600, gait_material.SIM))
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
              ("Table 2, 20 iterations", TABLE2, 20, 1024)]

@@ -650,15 +650,16 @@ def test_caterpillar_gait_is_converged_in_the_time_step():
     assert abs(float(still.centroid[-1, 0] - still.centroid[0, 0])) < 0.001
 
 
-def ventral_wave(body, force=2.0):
+def ventral_wave(body, force=2.0, period=30.0, duty=0.5):
     """Eight muscles along the caterpillar's belly (z = 0), four a side, each two cells long,
-    fired as a wave from head to tail (period 30 steps, half on): `(muscles, config)`."""
+    fired as a wave from tail to head (`period` steps, each on for `duty` of it, the next
+    segment forward a quarter period later): `(muscles, config)`."""
     from softjax.coevo import gait_material
     from softjax.mesh import caterpillar_ventral_muscles
 
-    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
-    muscles = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
-                                     phase=(-segment % 4) * 7.5, duty=0.5)
+    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # front to back, a side
+    muscles = physics.Muscles.create(caterpillar_ventral_muscles(body), period=period,
+                                     phase=(-segment % 4) * period / 4, duty=duty)
     return muscles, dataclasses.replace(gait_material.SIM, muscle_force=force)
 
 
@@ -679,6 +680,27 @@ def test_a_ventral_wave_crawls_and_is_converged():
     material = physics.Material(1.0, 1.0, 0.8, 0.1)
     runs = [sim(body, material, 600, muscles=muscles, config=dataclasses.replace(cfg, substeps=n))
             for n in (cfg.substeps, 2 * cfg.substeps)]
+    moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
+    assert moved[0] > 0.01
+    assert abs(moved[0] - moved[1]) <= 0.15 * abs(moved[1]) + 0.002, moved
+
+
+def test_a_soft_caterpillar_crawls_at_the_gait_setting():
+    # The Motion goal at the converged gait setting (gait_material.SIM: 32 substeps, 1 N
+    # muscles with smoothed edges, viscosity 0.5): a soft caterpillar (stiffness 0.3, the
+    # stretching bound) crawls more than 1 cm in 10 s with a tail-to-head belly wave in which
+    # one segment pulls at a time (duty 1/4, a 1 s period), and 4x the substeps agrees
+    # within 15 % + 2 mm. Its 1 N muscles shorten the soft cells by millimetres; at stiffness
+    # 1 the same wave moves 0.3 mm. Measured (float64): 1.87 / 1.87 / 2.14 / 2.24 / 1.79 cm
+    # at 16 / 32 / 64 / 128 / 256 substeps (BENCHMARKS.md, "Fidelity").
+    from softjax.mesh import caterpillar
+
+    body = caterpillar("low")
+    muscles, cfg = ventral_wave(body, force=1.0, period=60.0, duty=0.25)
+    material = physics.Material(0.3, 0.3, 0.8, 0.1)
+    runs = [sim(body, material, 600, muscles=muscles, config=dataclasses.replace(cfg, substeps=n))
+            for n in (cfg.substeps, 4 * cfg.substeps)]
+    assert not any(bool(r.failed) for r in runs)
     moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
     assert moved[0] > 0.01
     assert abs(moved[0] - moved[1]) <= 0.15 * abs(moved[1]) + 0.002, moved
