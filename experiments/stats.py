@@ -17,6 +17,12 @@ resolution_scaling DIR` reads them and writes `DIR/resolution_scaling_stats.md` 
   first generation on the finer mesh over that of the last on the coarser one; how often it
   drops, and the median ratio with a bootstrap interval.
 
+With `--replay K` the best robot of every sub-run is also replayed alone at its own
+substeps and at K times them (`DIR/resolution_scaling_replays.jsonl`, one row a sub-run; a
+rerun replays only what is missing), and the report says per cell how far the replays move
+and how many keep `KEEP` of their distance at K x: whether the cell's fitness is converged
+in the time step.
+
 `python -m experiments.stats dev_iterations DIR` does the same for a Fig. 14 sweep
 (`experiment=dev_iterations`): per iteration count, the last generation's best fitness
 (mean ± sd), the bodies' size and overflow; and every pair of counts, paired by seed.
@@ -189,6 +195,7 @@ def resolution_scaling(sweep_dir) -> dict:
             continue
         rows = {cell: outputs.read_rows(path / "metrics.jsonl") for cell, path in runs.items()}
         per_job[int(config["seed"])] = {
+            "runs": runs,
             "fitness": {c: summaries[c]["best_fitness_last_generation"] for c in cells},
             "seconds": {c: compute_seconds(rows[c], "stage") for c in cells},
             "ratios": [r for c in cells for r in switch_ratios(rows[c])],
@@ -201,10 +208,57 @@ def resolution_scaling(sweep_dir) -> dict:
         "seeds": seeds,
         "fitness": {c: [per_job[s]["fitness"][c] for s in seeds] for c in cells or []},
         "seconds": {c: [per_job[s]["seconds"][c] for s in seeds] for c in cells or []},
+        "runs": {c: [per_job[s]["runs"][c] for s in seeds] for c in cells or []},
         "ratios": [r for s in seeds for r in per_job[s]["ratios"]],
         "transitions": [t for s in seeds for t in per_job[s]["transitions"]],
         "sources": [j for s in seeds for j in per_job[s]["sources"]],
     }
+
+
+KEEP = 0.8  # a replay at K x the substeps "keeps" its distance if it moves this much of 1x's
+REPLAYS = "resolution_scaling_replays.jsonl"
+
+
+def replay_best(run: Path, factor: int) -> tuple[float, float]:
+    """The best robot of the finished sub-run `run`, replayed alone at its own substeps and at
+    `factor` times them: `(fitness at 1x, fitness at factor x)`, m."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from experiments import config as app_config
+    from experiments import robots
+
+    entry, library = app_config.library_config(OmegaConf.load(run / "config.yaml"))
+    best = json.loads((run / "best" / "best.json").read_text())
+    robot = robots.best_robot(entry.name, best, library)
+    finer = robot._replace(sim=dataclasses.replace(robot.sim,
+                                                   substeps=factor * robot.sim.substeps))
+    return float(robots.rollout(robot)[1]), float(robots.rollout(finer)[1])
+
+
+def add_replays(data: dict, sweep_dir, factor: int, replay=replay_best) -> dict:
+    """`data` (from `resolution_scaling`) with `"replays": {cell: [(1x, factor x) per seed]}`
+    and `"replay_factor"`. Rows are kept in `sweep_dir/REPLAYS` as they are made (keyed by the
+    sub-run's folder and the factor), so an interrupted replay resumes; `replay(run, factor)`
+    makes one (`replay_best`)."""
+    if not (isinstance(factor, int) and factor >= 2):
+        raise ValueError(f"the replay factor must be an int >= 2, got {factor!r}")
+    store = Path(sweep_dir) / REPLAYS
+    done = {(r["run"], r["factor"]): r for r in outputs.read_rows(store)}
+    out = {}
+    for cell in data["cells"]:
+        pairs = []
+        for run in data["runs"][cell]:
+            key = (str(Path(run).relative_to(sweep_dir)), factor)
+            if key not in done:
+                coarse, fine = replay(Path(run), factor)
+                row = {"run": key[0], "factor": factor, "at_1x": coarse, "at_factor": fine}
+                outputs.append_row(store, row)
+                done[key] = row
+            pairs.append((done[key]["at_1x"], done[key]["at_factor"]))
+        out[cell] = pairs
+    return {**data, "replays": out, "replay_factor": factor}
 
 
 def paired(a, b) -> dict:
@@ -246,6 +300,18 @@ def resolution_scaling_report(data: dict, title: str = "") -> str:
         ratio = np.mean(data["seconds"][c]) / np.mean(data["seconds"][static])
         lines.append(f"| {c[0]} | {c[1]} | {_mm(r['mean'])} [{_mm(r['low'])}, {_mm(r['high'])}]"
                      f" | {r['above']}/{r['below']} | {r['p']:.3f} | {ratio:.2f} |")
+    if data.get("replays"):
+        k = data["replay_factor"]
+        lines += ["", f"Each cell's bests replayed alone at 1x and {k}x the substeps (is the "
+                      f"fitness converged in the time step?):", "",
+                  f"| End mesh | switches | 1x (mm), mean ± sd | {k}x (mm), mean ± sd | "
+                  f"keeping {100 * KEEP:.0f} % at {k}x |", "|---|---:|---:|---:|---:|"]
+        for c in cells:
+            pairs = np.array(data["replays"][c], float).reshape(-1, 2)
+            one, fine = pairs[:, 0], pairs[:, 1]
+            keep = int(np.sum(fine >= KEEP * one))
+            lines.append(f"| {c[0]} | {c[1]} | {_mm(one.mean())} ± {_mm(_sd(one))} | "
+                         f"{_mm(fine.mean())} ± {_mm(_sd(fine))} | {keep} of {len(pairs)} |")
     ratios = np.array(data["ratios"])
     if ratios.size:
         lo, hi = bootstrap_interval(ratios, np.median)
@@ -472,11 +538,18 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("experiment", choices=sorted(EXPERIMENTS))
     parser.add_argument("sweep_dir", type=Path)
+    parser.add_argument("--replay", type=int, metavar="K", default=None,
+                        help="resolution_scaling: also replay every sub-run's best alone at 1x "
+                             "and K x its substeps (resumable)")
     args = parser.parse_args(argv)
+    if args.replay is not None and args.experiment != "resolution_scaling":
+        parser.error(f"--replay is for resolution_scaling, not {args.experiment}")
     collect, report_of, plot = EXPERIMENTS[args.experiment]
     data = collect(args.sweep_dir)
     if not data["seeds"]:
         raise SystemExit(f"{args.sweep_dir}: no seed has every sub-run complete yet")
+    if args.replay is not None:
+        data = add_replays(data, args.sweep_dir, args.replay)
     report = report_of(data)
     outputs.write_text(args.sweep_dir / f"{args.experiment}_stats.md", report)
     plot(data, args.sweep_dir / f"{args.experiment}_stats.png")

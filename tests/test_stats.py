@@ -84,6 +84,33 @@ def test_a_sweep_is_paired_by_seed(tmp_path):
     assert "5 of 5 switches lowered" in report and "| med | 1 | 500.00" in report
 
 
+def test_replays_are_stored_resumed_and_counted_per_cell(tmp_path):
+    fitness = {"low_0": [1.0, 1.0, 1.0], "med_0": [1.0, 2.0, 3.0], "med_1": [1.5, 2.4, 3.6]}
+    sweep = _sweep(tmp_path, fitness)
+    data = stats.resolution_scaling(sweep)
+    # a fake replay: every med_1 best loses half at 4x, the others keep 90 %
+    calls = []
+
+    def replay(run, factor):
+        calls.append((run.name, factor))
+        one = 0.01 * (1 + int(run.parent.parent.name))
+        return one, one * (0.5 if run.name == "med_1" else 0.9)
+
+    with_replays = stats.add_replays(data, sweep, 4, replay=replay)
+    assert len(calls) == 9  # 3 cells x 3 seeds
+    report = stats.resolution_scaling_report(with_replays)
+    assert "| med | 1 | 20.00 ± 10.00 | 10.00 ± 5.00 | 0 of 3 |" in report
+    assert "| low | 0 | 20.00 ± 10.00 | 18.00 ± 9.00 | 3 of 3 |" in report
+    # a rerun reads the stored rows and replays nothing; another factor replays anew
+    calls.clear()
+    again = stats.add_replays(data, sweep, 4, replay=replay)
+    assert calls == [] and again["replays"] == with_replays["replays"]
+    stats.add_replays(data, sweep, 2, replay=replay)
+    assert len(calls) == 9
+    with pytest.raises(ValueError, match="replay factor"):
+        stats.add_replays(data, sweep, 1, replay=replay)
+
+
 def test_a_seed_with_an_unfinished_sub_run_is_left_out_of_every_cell(tmp_path):
     fitness = {"low_0": [1.0, 1.0, 1.0], "med_0": [1.0, 2.0, 3.0], "med_1": [1.0, 2.0, 3.0]}
     sweep = _sweep(tmp_path, fitness)
