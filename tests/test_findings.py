@@ -1,7 +1,9 @@
-"""RESULTS.md's developmental findings, asserted as statistics over seeds (all `-m slow`).
+"""RESULTS.md's findings of Table 1 (with Figs. 9-11) and of the developmental scheme
+(Figs. 14 and 17, toppling), asserted as statistics over seeds (all `-m slow`).
 
 Each test reruns the experiment RESULTS.md quotes, at its scale and through the same code
-(the Hydra app for Fig. 14 and Fig. 17, `experiments.toppling` for toppling), and asserts
+(the Hydra app for Table 1 and Figs. 14 and 17, `experiments.toppling` for toppling), and
+asserts
 the finding as RESULTS states it over seeds, not one seed's number. Runs go to pytest's
 temporary folders; nothing here writes docs.
 """
@@ -95,3 +97,47 @@ def test_the_filter_selects_steady_movers_not_upright_ones():
     # the filter does not keep bodies upright: most tip past 45 degrees under either filter
     for group in (median, plain):
         assert sum(r["toppled"] for r in group) >= 2, group
+
+
+# Table 1 at the quick scale (RESULTS "Table 1"): 5 seeds of the resolution-scaling sweep at
+# the smoothed-edge default, each best replayed at 4x; about 70 min on one core.
+TABLE1_SEEDS = (0, 1, 2, 3, 4)
+
+
+def assert_table1_findings(data: dict):
+    """RESULTS' Table 1 findings on a `stats.resolution_scaling` sweep with 4x replays."""
+    from scipy.stats import fisher_exact
+
+    replays = {c: np.array(v, float) for c, v in data["replays"].items()}
+    keeps = lambda cells: sum(int(np.sum(replays[c][:, 1] >= 0.8 * replays[c][:, 0]))
+                              for c in cells)
+    low_cells = [c for c in data["cells"] if c[0] in ("low", "medlow")]
+    med_cells = [c for c in data["cells"] if c[0] == "med"]
+    n = len(data["seeds"])
+    # converged in the step on low and medlow (14 of 15 keep 80 % at 4x), not on med (0 of 15)
+    assert keeps(low_cells) >= 0.8 * n * len(low_cells), replays
+    assert keeps(med_cells) <= 0.2 * n * len(med_cells), replays
+    # scaling the resolution saves time: two switches ending on med take under 2/3 of static
+    seconds = {c: np.mean(v) for c, v in data["seconds"].items()}
+    assert seconds[("med", 2)] < (2 / 3) * seconds[("med", 0)], seconds
+    # on medlow a switch costs fitness: switched below static on most seeds
+    diff = np.array(data["fitness"][("medlow", 1)]) - np.array(data["fitness"][("medlow", 0)])
+    assert np.sum(diff < 0) >= 0.8 * n, diff
+    # Figs. 9/11: a switch does not lower the best fitness (at most one in ten does)
+    ratios = np.array(data["ratios"])
+    assert ratios.size == n * 4 and np.sum(ratios < 1) <= 0.1 * ratios.size, ratios
+    # Fig. 10: fitness jumps come with new materials more often than other steps (p < 0.05)
+    t = np.array(data["transitions"], bool)
+    table = [[np.sum(t[:, 0] & t[:, 1]), np.sum(t[:, 0] & ~t[:, 1])],
+             [np.sum(~t[:, 0] & t[:, 1]), np.sum(~t[:, 0] & ~t[:, 1])]]
+    assert table[0][0] / sum(table[0]) > table[1][0] / sum(table[1]), table
+    assert fisher_exact(table)[1] < 0.05, table
+
+
+def test_resolution_scaling_findings(tmp_path):
+    from experiments import stats
+
+    sweep = _sweep(tmp_path, TABLE1_SEEDS, "experiment=resolution_scaling", timeout=3 * 3600)
+    data = stats.add_replays(stats.resolution_scaling(sweep), sweep, 4)
+    assert data["seeds"] == list(TABLE1_SEEDS), data["seeds"]
+    assert_table1_findings(data)
