@@ -2,6 +2,7 @@
 
 import dataclasses
 import types
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -685,21 +686,31 @@ def test_a_ventral_wave_crawls_and_is_converged():
     assert abs(moved[0] - moved[1]) <= 0.15 * abs(moved[1]) + 0.002, moved
 
 
-def test_a_soft_caterpillar_crawls_at_the_gait_setting():
-    # The Motion goal at the converged gait setting (gait_material.SIM: 32 substeps, 1 N
-    # muscles with smoothed edges, viscosity 0.5): a soft caterpillar (stiffness 0.3, the
-    # stretching bound) crawls more than 1 cm in 10 s with a tail-to-head belly wave in which
-    # one segment pulls at a time (duty 1/4, a 1 s period), and 4x the substeps agrees
-    # within 15 % + 2 mm. Its 1 N muscles shorten the soft cells by millimetres; at stiffness
-    # 1 the same wave moves 0.3 mm. Measured (float64): 1.87 / 1.87 / 2.14 / 2.24 / 1.79 cm
-    # at 16 / 32 / 64 / 128 / 256 substeps (BENCHMARKS.md, "Fidelity").
-    from softjax.mesh import caterpillar
+def _readme_example() -> dict:
+    """Run the README's Python block ("A caterpillar in Python") as written; its names."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text[text.index("## A caterpillar in Python"):]
+    block = section[section.index("```python\n") + 10:]
+    names: dict = {}
+    exec(compile(block[:block.index("```")], "README.md", "exec"), names)  # noqa: S102
+    return names
 
-    body = caterpillar("low")
-    muscles, cfg = ventral_wave(body, force=1.0, period=60.0, duty=0.25)
-    material = physics.Material(0.3, 0.3, 0.8, 0.1)
-    runs = [sim(body, material, 600, muscles=muscles, config=dataclasses.replace(cfg, substeps=n))
-            for n in (cfg.substeps, 4 * cfg.substeps)]
+
+def test_a_soft_caterpillar_crawls_at_the_gait_setting():
+    # The Motion goal at the converged gait setting, as the README shows it (its block is run
+    # here): gait_material.SIM (32 substeps, 1 N muscles with smoothed edges, viscosity 0.5),
+    # a soft caterpillar (stiffness 0.3, the stretching bound) and a tail-to-head belly wave
+    # in which one segment pulls at a time (duty 1/4, a 1 s period) crawls more than 1 cm in
+    # 10 s, and 4x the substeps agrees within 15 % + 2 mm. Its 1 N muscles shorten the soft
+    # cells by millimetres; at stiffness 1 the same wave moves 0.3 mm. Measured (float64):
+    # 2.08 / 2.04 / 2.15 / 2.18 / 1.81 cm at 16 / 24 / 32 / 64 / 96 substeps (BENCHMARKS.md,
+    # "Fidelity").
+    readme = _readme_example()
+    body, gait, soft = readme["body"], readme["gait"], readme["soft"]
+    cfg = readme["gait_material"].SIM
+    finer = sim(body, soft, 600, muscles=gait, config=dataclasses.replace(
+        cfg, substeps=4 * cfg.substeps))
+    runs = [readme["rollout"], finer]
     assert not any(bool(r.failed) for r in runs)
     moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
     assert moved[0] > 0.01
