@@ -715,3 +715,57 @@ def test_a_soft_caterpillar_crawls_at_the_gait_setting():
     moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
     assert moved[0] > 0.01
     assert abs(moved[0] - moved[1]) <= 0.15 * abs(moved[1]) + 0.002, moved
+
+
+def _pulled_block(cell, radius, frames=60):
+    """A 0.3 x 0.1 x 0.1 m block of `cell` cubes, soft, weightless and off the ground, with
+    one muscle pulling (always on, 1 N) between the top-surface points x = 0.05 and 0.25 m:
+    the shortening of the distance between the two attachment vertices at rest, mm."""
+    from softjax.mesh import box
+    from softjax.mesh.muscles import nearest_vertex
+
+    n = round(0.1 / cell)
+    body = box(3 * n, n, n, cell)
+    pair = nearest_vertex(body, np.array([[0.05, 0.05, 0.1], [0.25, 0.05, 0.1]]))
+    muscles = physics.Muscles.create(pair[None], period=1e6, phase=0.0, duty=1.0)
+    cfg = physics.SimConfig(gravity=0.0, ground=False, muscle_force=1.0, muscle_radius=radius)
+    out = sim(body, physics.Material(0.3, 0.3, 0.8, 1.0), frames, muscles=muscles, config=cfg)
+    rest, x = np.asarray(body.vertices)[pair], np.asarray(out.positions)[pair]
+    return 1000 * (np.linalg.norm(rest[1] - rest[0]) - np.linalg.norm(x[1] - x[0]))
+
+
+def test_a_muscle_pulling_on_a_patch_is_mesh_convergent_and_a_point_pull_is_not():
+    # A point force's local deformation grows without bound as the mesh refines (3-D
+    # elasticity has no finite displacement under a point load), so a muscle on two vertices
+    # shortens its span more on every finer mesh; spread over a patch of fixed radius
+    # (`SimConfig.muscle_radius`) it converges. Measured (float64, 120 frames): point 9.0 /
+    # 14.3 / 23.2 mm at cells of 5 / 2.5 / 1.25 cm, a 6 cm patch 8.6 / 7.41 / 7.45 mm.
+    point = [_pulled_block(cell, 0.0) for cell in (0.025, 0.0125)]
+    patch = [_pulled_block(cell, 0.06) for cell in (0.025, 0.0125)]
+    assert point[1] > 1.4 * point[0], point
+    assert patch[1] == pytest.approx(patch[0], rel=0.05), patch
+    assert 0.5 * point[0] < patch[0] < point[0], (patch, point)
+
+
+def test_a_patch_smaller_than_the_mesh_spacing_is_the_point_muscle_and_keeps_momentum():
+    from softjax.mesh import caterpillar, caterpillar_ventral_muscles
+    from softjax.physics import actuation, layout
+
+    body = caterpillar("low")  # 2.35 cm cells
+    muscles = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
+                                     phase=np.arange(8.0), duty=0.5)
+    x = None
+    accel = {}
+    for radius in (0.0, 0.01, 0.05):
+        model, state = layout.init(body, physics.Material(), muscles,
+                                   config=physics.SimConfig(muscle_radius=radius))
+        x = state.positions + 0.003 * jnp.sin(jnp.arange(state.positions.size)).reshape(
+            state.positions.shape)  # a deformed pose, so the pull's lines are not the rest's
+        accel[radius] = np.asarray(actuation.muscle_accelerations(model, x, 3.0))
+        force = accel[radius] * np.asarray(model.mass)[:, None, None]
+        np.testing.assert_allclose(force.sum(0), 0.0, atol=1e-5)  # equal and opposite
+    np.testing.assert_allclose(accel[0.01], accel[0.0], rtol=1e-4, atol=1e-5)
+    # a 5 cm patch spreads the pull: more vertices move, the end vertex is pulled less
+    moving = {r: int(np.sum(np.abs(a).sum(1) > 0)) for r, a in accel.items()}
+    assert moving[0.05] > 2 * moving[0.0], moving
+    assert np.abs(accel[0.05]).max() < 0.5 * np.abs(accel[0.0]).max()

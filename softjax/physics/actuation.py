@@ -48,15 +48,41 @@ def stiffness_factor(model: Model, t):
     return cycle.low * in_low + (1.0 - in_low)  # exactly `low` and 1 for a hard wave
 
 
+def muscle_patches(rest, mass, vertex_mask, pairs, radius: float):
+    """Each muscle end's patch as weights over the vertices, `[M, 2, V, P]` for `pairs`
+    `i32[M, 2, P]`: mass times `(1 - (d / radius)^2)^2` for the vertices `d < radius` from the
+    end's vertex at rest (`rest` `[V, 3]`), normalised per end. The end's own vertex always
+    has weight > 0, so a radius below the mesh spacing is the point muscle."""
+    d = jnp.linalg.norm(rest[pairs][..., None, :] - rest, axis=-1)  # [M, 2, P, V]
+    q = jnp.minimum(d / radius, 1.0)
+    w = jnp.where(vertex_mask, mass * (1.0 - q * q) ** 2, 0.0)
+    w = w / jnp.maximum(jnp.sum(w, -1, keepdims=True), 1e-30)
+    return jnp.moveaxis(w, 2, 3)
+
+
 def muscle_accelerations(model: Model, x, t):
-    """Equal and opposite forces along the line between each firing muscle's two vertices,
-    as accelerations `[V, 3, P]` (held for the frame: muscles switch per step, as in PhysX)."""
+    """Equal and opposite forces along the line between each firing muscle's two ends, as
+    accelerations `[V, 3, P]` (held for the frame: muscles switch per step, as in PhysX). An
+    end is its vertex, or with `config.muscle_radius` its patch (`muscle_patches`): the pull
+    acts along the line between the patches' weighted centres and is shared by weight."""
     m, cfg = model.muscles, model.config
     on = drive(cfg, t, m.period, m.phase, m.duty) * m.active  # [M, P]
+    if model.patch is not None:
+        return _patch_accelerations(model, x, on)
     body = jnp.arange(x.shape[-1])[None, :]
     a, b = m.pairs[:, 0], m.pairs[:, 1]  # [M, P]
     d = x[b, :, body] - x[a, :, body]  # [M, P, 3]
     u = d / jnp.sqrt(jnp.sum(d * d, -1, keepdims=True) + 1e-12)
     f = (cfg.muscle_force * on)[..., None] * u
     force = jnp.zeros_like(x).at[a, :, body].add(f).at[b, :, body].add(-f)
+    return force * model.inv_mass[:, None, None]
+
+
+def _patch_accelerations(model: Model, x, on):
+    w = model.patch  # [M, 2, V, P]
+    centre = jnp.einsum("mevp,vip->mepi", w, x)  # [M, 2, P, 3]
+    d = centre[:, 1] - centre[:, 0]  # [M, P, 3]
+    u = d / jnp.sqrt(jnp.sum(d * d, -1, keepdims=True) + 1e-12)
+    f = (model.config.muscle_force * on)[..., None] * u  # [M, P, 3], on end 0 towards end 1
+    force = jnp.einsum("mvp,mpi->vip", w[:, 0] - w[:, 1], f)
     return force * model.inv_mass[:, None, None]

@@ -16,6 +16,7 @@ import numpy as np
 
 from softjax.mesh.colouring import uncoloured_rows, with_colouring
 from softjax.mesh.tetmesh import TetMesh
+from softjax.physics.actuation import muscle_patches
 from softjax.physics.constraints import rest_edges, rest_metric
 from softjax.physics.solver import step
 from softjax.physics.types import (
@@ -136,6 +137,9 @@ def init(
             period=jnp.asarray(muscles.period, dtype).T, phase=jnp.asarray(muscles.phase, dtype).T,
             duty=jnp.asarray(muscles.duty, dtype).T, active=muscles.active.T)
 
+    patch = None
+    if muscles is not None and config.muscle_radius > 0:
+        patch = muscle_patches(x, mass, mesh.vertex_mask, muscles.pairs, config.muscle_radius)
     jacobi_rows = uncoloured_rows(mesh.tet_colours, mesh.tet_mask)
     jacobi_count = rows_at_vertex(mesh.tets, jacobi_rows.astype(dtype), num_v)
     metric, det_inverse = rest_metric(x, mesh.tets)
@@ -145,7 +149,7 @@ def init(
                   tie_count=rows_at_vertex(mesh.ties, mesh.tie_mask.astype(dtype), num_v),
                   jacobi_rows=jacobi_rows, jacobi_count=jacobi_count,
                   material=material, muscles=muscles, cycle=stiffness_cycle, config=config,
-                  segments=segments)
+                  patch=patch, segments=segments)
     positions = jnp.broadcast_to(x[:, :, None], (num_v, 3, p))
     v = jnp.zeros((num_v, 3, p), dtype)
     if initial_velocity is not None:

@@ -188,6 +188,12 @@ class SimConfig:
         fail_on_inversion: a body with a real tet turned inside out (negative volume) at the
             end of a frame has failed: it is frozen and flagged like a non-finite one
             (static).
+        muscle_radius: 0 (a muscle pulls on its two vertices: point forces), or the radius
+            (m) of the patch of tissue each muscle end pulls on: the vertices whose rest
+            positions lie within it of the end's vertex share the pull in proportion to
+            their mass times a smooth kernel `(1 - (d / r)^2)^2`, so the patch accelerates
+            as one region of the body, the same on any mesh fine enough to resolve it
+            (docs/physics.md, "Muscles are point forces") (static).
     """
 
     dt: float = 1.0 / 60.0
@@ -207,6 +213,7 @@ class SimConfig:
     wave_temperature: float = 2.0
     solver: str = "auto"
     fail_on_inversion: bool = False
+    muscle_radius: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, int | np.integer) \
@@ -235,9 +242,14 @@ class SimConfig:
             raise ValueError(f"SimConfig.poisson must be in [0, 0.5), got {self.poisson!r}")
         if is_concrete_float(self.omega) and not 0.0 < float(self.omega) <= 2.0:
             raise ValueError(f"SimConfig.omega must be in (0, 2], got {self.omega!r}")
+        if isinstance(self.muscle_radius, bool) or not isinstance(
+                self.muscle_radius, int | float | np.floating) or not self.muscle_radius >= 0:
+            raise ValueError("SimConfig.muscle_radius is static: it must be a Python float >= 0 "
+                             f"(m), got {self.muscle_radius!r}")
 
 
-STATIC_CONFIG = ("substeps", "viscosity", "ground", "smooth_wave", "solver", "fail_on_inversion")
+STATIC_CONFIG = ("substeps", "viscosity", "ground", "smooth_wave", "solver", "fail_on_inversion",
+                 "muscle_radius")
 jax.tree_util.register_dataclass(
     SimConfig,
     data_fields=[f.name for f in dataclasses.fields(SimConfig) if f.name not in STATIC_CONFIG],
@@ -266,6 +278,9 @@ class Model:
     muscles: Muscles | None  # leaves [M, P] / pairs [M, 2, P]
     cycle: StiffnessCycle | None
     config: SimConfig
+    # with `config.muscle_radius > 0`: each muscle end's weights over the vertices,
+    # `f[M, 2, V, P]`, summing to 1 per end (`actuation.muscle_patches`)
+    patch: jax.Array | None = None
     # > 1: the mesh is `segments` disjoint bodies of equal vertex count laid end to end
     # (`simulate_bodies`); centroids and failure flags are then per body (P must be 1).
     segments: int = dataclasses.field(default=1, metadata=dict(static=True))
