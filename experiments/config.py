@@ -367,6 +367,8 @@ def fingerprint_differences(saved: dict, current: dict) -> list[str]:
 
     Run-length fields (`Scheme.run_length_fields`) may differ, so a finished run can be extended,
     except developmental `generations` under the linear iteration schedule, which reads it.
+    A field the checkpoint does not name is one added to the library since it was written: it
+    is compatible while the run leaves it at its default (which keeps the old behaviour).
     """
     diffs = []
     if saved.get("scheme") != current["scheme"]:
@@ -377,9 +379,12 @@ def fingerprint_differences(saved: dict, current: dict) -> list[str]:
     if current["config"].get("iteration_schedule") == "linear":
         free.discard("generations")
     old, new = _flat(saved.get("config", {})), _flat(current["config"])
+    defaults = _flat(config_dict(SCHEMES[current["scheme"]].Config()))
     for key in sorted(set(old) | set(new)):
         if key in free or old.get(key) == new.get(key):
             continue
+        if key not in old and key in defaults and new.get(key) == defaults[key]:
+            continue  # added since the checkpoint, at its default
         diffs.append(f"{_app_key(current['scheme'], key)}: checkpoint "
                      f"{old.get(key, '(absent)')!r}, now {new.get(key, '(absent)')!r}")
     old_state, new_state = saved.get("state", {}), current["state"]

@@ -85,6 +85,20 @@ def test_incompatible_fingerprint_is_refused_naming_each_difference(tmp_path):
         "scheme: checkpoint 'developmental', now 'gait_muscle'"]
 
 
+def test_a_field_added_since_the_checkpoint_is_compatible_at_its_default():
+    # a run written before SimConfig.muscle_radius existed resumes while it stays 0 (point
+    # muscles, the old behaviour), and is refused if the resume changes it
+    saved = _state()
+    current = _fingerprint(saved)
+    old_sim = {k: v for k, v in current["config"]["sim"].items() if k != "muscle_radius"}
+    written = dict(current, config={**current["config"], "sim": old_sim})
+    assert app_config.fingerprint_differences(written, current) == []
+    changed = dict(current, config={**current["config"],
+                                    "sim": {**current["config"]["sim"], "muscle_radius": 0.02}})
+    assert app_config.fingerprint_differences(written, changed) == [
+        "sim.muscle_radius: checkpoint '(absent)', now 0.02"]
+
+
 def test_half_written_step_is_invisible(tmp_path):
     folder = tmp_path / "checkpoints"
     ckpt = Checkpointer(folder)
