@@ -171,13 +171,13 @@ def timed(run, repeats: int) -> float:
 # ---------------------------------------------------------------------------------------
 # MuJoCo flex
 
-def mujoco_model(cubes: str):
+def mujoco_model(cubes: str, substeps: int = MUJOCO_SUBSTEPS):
     import mujoco
 
     vertices, tets, height = scene(cubes)
     mass = lumped_mass(vertices, tets)
     xml = f"""<mujoco>
-  <option timestep="{DT / MUJOCO_SUBSTEPS!r}" integrator="Euler"/>
+  <option timestep="{DT / substeps!r}" integrator="Euler"/>
   <worldbody>
     <geom type="plane" size="0 0 1" friction="{FRICTION} 0.005 0.0001"/>
     <flexcomp name="block" type="direct" dim="3" radius="{MUJOCO_RADIUS}"
@@ -200,21 +200,22 @@ def mujoco_model(cubes: str):
     return model, data, vertices, tets, height
 
 
-def run_mujoco(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
+def run_mujoco(cubes: str, bodies: int, frames: int, repeats: int,
+               substeps: int = MUJOCO_SUBSTEPS, threads: int = MUJOCO_THREADS) -> dict:
     import mujoco
     import numpy as np
     from mujoco import rollout
 
     t0 = time.perf_counter()
-    model, data, vertices, tets, height = mujoco_model(cubes)
+    model, data, vertices, tets, height = mujoco_model(cubes, substeps)
     vert = slice(0, len(vertices))
-    nstep = frames * MUJOCO_SUBSTEPS
+    nstep = frames * substeps
     if bodies == 1:
         def run():
             mujoco.mj_resetData(model, data)
             mujoco.mj_step(model, data, nstep)
 
-        mujoco.mj_step(model, data, MUJOCO_SUBSTEPS)  # warm-up: one frame
+        mujoco.mj_step(model, data, substeps)  # warm-up: one frame
         warmup_s = time.perf_counter() - t0
         run_s = timed(run, repeats)
         mujoco.mj_forward(model, data)
@@ -224,7 +225,7 @@ def run_mujoco(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         state0 = np.empty(mujoco.mj_stateSize(model, spec))
         mujoco.mj_getState(model, data, state0, spec)
-        datas = [mujoco.MjData(model) for _ in range(MUJOCO_THREADS)]
+        datas = [mujoco.MjData(model) for _ in range(threads)]
         chunk = min(MUJOCO_CHUNK, nstep)
         buffer = np.empty((bodies, chunk, len(state0)))
         last = np.empty((bodies, len(state0)))
@@ -240,16 +241,15 @@ def run_mujoco(cubes: str, bodies: int, frames: int, repeats: int) -> dict:
                 done += n
             last[:] = state
 
-        with rollout.Rollout(nthread=MUJOCO_THREADS) as pool:
-            pool.rollout(model, datas, np.tile(state0, (bodies, 1)), nstep=MUJOCO_SUBSTEPS)
+        with rollout.Rollout(nthread=threads) as pool:
+            pool.rollout(model, datas, np.tile(state0, (bodies, 1)), nstep=substeps)
             warmup_s = time.perf_counter() - t0
             run_s = timed(run, repeats)
         mujoco.mj_setState(model, data, last[0], spec)
         mujoco.mj_forward(model, data)
         final = np.array(data.flexvert_xpos[vert])
-        threads = MUJOCO_THREADS
     return {"warmup_s": warmup_s, "run_s": run_s, "tets": len(tets), "threads": threads,
-            "substeps": MUJOCO_SUBSTEPS, **rest_measures(vertices, final, tets, height)}
+            "substeps": substeps, **rest_measures(vertices, final, tets, height)}
 
 
 # ---------------------------------------------------------------------------------------
