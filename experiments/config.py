@@ -362,13 +362,22 @@ def fingerprint(name: str, config, seed: int, abstract_state) -> dict:
     return {**body, "digest": digest}
 
 
+# Config fields added to the library after runs were written, each with the value that
+# reproduces what a run did before the field existed. A checkpoint that does not name one
+# resumes only while the run keeps that value (which need not stay the field's default).
+ADDED_FIELDS = {
+    "sim.muscle_radius": 0.0,  # 2026-12-22: point muscles before it
+}
+
+
 def fingerprint_differences(saved: dict, current: dict) -> list[str]:
     """Human-readable differences that make a checkpoint incompatible (empty: compatible).
 
     Run-length fields (`Scheme.run_length_fields`) may differ, so a finished run can be extended,
     except developmental `generations` under the linear iteration schedule, which reads it.
-    A field the checkpoint does not name is one added to the library since it was written: it
-    is compatible while the run leaves it at its default (which keeps the old behaviour).
+    A field the checkpoint does not name is one added to the library since it was written
+    (`ADDED_FIELDS`): it is compatible while the run keeps the value that did what the run
+    did then. Any other field the checkpoint lacks is a difference.
     """
     diffs = []
     if saved.get("scheme") != current["scheme"]:
@@ -379,12 +388,11 @@ def fingerprint_differences(saved: dict, current: dict) -> list[str]:
     if current["config"].get("iteration_schedule") == "linear":
         free.discard("generations")
     old, new = _flat(saved.get("config", {})), _flat(current["config"])
-    defaults = _flat(config_dict(SCHEMES[current["scheme"]].Config()))
     for key in sorted(set(old) | set(new)):
         if key in free or old.get(key) == new.get(key):
             continue
-        if key not in old and key in defaults and new.get(key) == defaults[key]:
-            continue  # added since the checkpoint, at its default
+        if key not in old and key in ADDED_FIELDS and new.get(key) == ADDED_FIELDS[key]:
+            continue  # added since the checkpoint, at the value that kept the old behaviour
         diffs.append(f"{_app_key(current['scheme'], key)}: checkpoint "
                      f"{old.get(key, '(absent)')!r}, now {new.get(key, '(absent)')!r}")
     old_state, new_state = saved.get("state", {}), current["state"]

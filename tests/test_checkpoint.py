@@ -85,18 +85,25 @@ def test_incompatible_fingerprint_is_refused_naming_each_difference(tmp_path):
         "scheme: checkpoint 'developmental', now 'gait_muscle'"]
 
 
-def test_a_field_added_since_the_checkpoint_is_compatible_at_its_default():
+def test_a_field_added_since_the_checkpoint_is_compatible_at_its_old_behaviour():
     # a run written before SimConfig.muscle_radius existed resumes while it stays 0 (point
-    # muscles, the old behaviour), and is refused if the resume changes it
+    # muscles, what it did then), whatever the field's default, and is refused if the resume
+    # changes it; a field the checkpoint lacks that is not a known addition is a difference
     saved = _state()
     current = _fingerprint(saved)
-    old_sim = {k: v for k, v in current["config"]["sim"].items() if k != "muscle_radius"}
+    sim = {**current["config"]["sim"], "muscle_radius": 0.0}
+    current = dict(current, config={**current["config"], "sim": sim})
+    old_sim = {k: v for k, v in sim.items() if k != "muscle_radius"}
     written = dict(current, config={**current["config"], "sim": old_sim})
+    assert app_config.ADDED_FIELDS["sim.muscle_radius"] == 0.0
     assert app_config.fingerprint_differences(written, current) == []
-    changed = dict(current, config={**current["config"],
-                                    "sim": {**current["config"]["sim"], "muscle_radius": 0.02}})
+    changed = dict(current, config={**current["config"], "sim": {**sim, "muscle_radius": 0.02}})
     assert app_config.fingerprint_differences(written, changed) == [
         "sim.muscle_radius: checkpoint '(absent)', now 0.02"]
+    no_substeps = {k: v for k, v in sim.items() if k != "substeps"}
+    written = dict(current, config={**current["config"], "sim": no_substeps})
+    assert app_config.fingerprint_differences(written, current) == [
+        f"sim.substeps: checkpoint '(absent)', now {sim['substeps']!r}"]
 
 
 def test_half_written_step_is_invisible(tmp_path):
