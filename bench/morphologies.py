@@ -6,6 +6,11 @@ Three ways to roll out 16 bodies for the same frames:
   population innermost), the fast path for the gait schemes;
 * disjoint: 16 different blocks (1x1x1 .. 4x2x2 cubes) padded to one shape and laid side by
   side as one disjoint mesh (`physics.simulate_bodies`), the developmental scheme's path;
+* disjoint, coloured in jit: the same without their host colourings, so each body is
+  coloured in `jit` and runs the hybrid solver, as grown bodies do;
+* packed: the same 16 blocks with only their real rows, body after body
+  (`physics.simulate_bodies(..., max_tets=, max_vertices=)` at `physics.packed_size`, the
+  union coloured in `jit`): the cost of the real tets, not of the padded buffers;
 * vmap: the same 16 padded blocks through `jax.vmap(physics.simulate)` (a batched gather
   and scatter per constraint pass), the plain reference.
 
@@ -19,6 +24,7 @@ compilation; the ratios inside one run are what to compare on a shared machine.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 from datetime import date
 
@@ -59,6 +65,8 @@ def run(frames: int, repeats: int) -> list[dict]:
     n = len(bodies)
     population = jax.tree.map(lambda v: jnp.full((n,), v, jnp.float32), material)
 
+    uncoloured = dataclasses.replace(meshes, edge_colours=None, tet_colours=None)
+    real_tets, real_vertices = physics.packed_size(meshes)
     rows = []
     cases = [
         ("shared (simulate_population)", int(shared_mesh.num_tets) * n,
@@ -68,6 +76,14 @@ def run(frames: int, repeats: int) -> list[dict]:
         ("disjoint (simulate_bodies)", different_tets, padded_tets,
          lambda ms: physics.simulate_bodies(ms, material, frames, config=config).centroid,
          meshes),
+        ("disjoint, coloured in jit (simulate_bodies)", different_tets, padded_tets,
+         lambda ms: physics.simulate_bodies(ms, material, frames, config=config).centroid,
+         uncoloured),
+        ("packed (simulate_bodies, max_tets)", different_tets, real_tets,
+         lambda ms: physics.simulate_bodies(ms, material, frames, config=config,
+                                            max_tets=real_tets,
+                                            max_vertices=real_vertices).centroid,
+         uncoloured),
         ("vmap(simulate)", different_tets, padded_tets,
          lambda ms: jax.vmap(lambda m: physics.simulate(m, material, frames,
                                                         config=config).centroid)(ms),
@@ -101,7 +117,7 @@ def main(argv=None) -> None:
     body = (f"Measured {date.today().isoformat()} on {machine()} ({versions()}), load average "
             f"{os.getloadavg()[0]:.1f}, `python -m bench.morphologies --frames {args.frames}`: "
             "16 bodies, 4 substeps, graph-coloured Gauss-Seidel (see the module docstring "
-            "for the three cases). 'vs shared' compares real tets a second; 'per tet slot' "
+            "for the cases). 'vs shared' compares real tets a second; 'per tet slot' "
             "counts the padded slots too (each body padded to the largest, as the "
             "developmental scheme's fixed buffers are), which shows how much of the gap is "
             "padding.\n\n" + "\n".join(lines) + "\n")

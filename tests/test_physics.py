@@ -564,6 +564,70 @@ def test_a_failing_body_of_a_disjoint_mesh_fails_alone():
                                   np.asarray(good.centroid)[keep])
 
 
+def test_packed_bodies_are_one_mesh_of_their_real_rows():
+    # Packing keeps only the real rows, body after body: the rollout is the one of that
+    # packed mesh simulated as a single body (same colouring, so the same arithmetic), cut
+    # back into bodies; each body's centroid is its own. Undamped, so that damping (per
+    # body when packed, of the whole mesh when simulated as one) changes only rounding
+    # (equal after one step; 2e-7 m after 5, growing through the contacts to 8e-6 at 40).
+    meshes = dataclasses.replace(_different_bodies(), edge_colours=None, tet_colours=None)
+    mat = physics.Material(0.9, 0.9, 0.6, 0.0)
+    tets, verts = physics.packed_size(meshes)
+    assert (tets, verts) == (int(meshes.tet_mask.sum()), int(meshes.vertex_mask.sum()))
+    assert tets < meshes.tet_mask.size  # the batch is padded: packing drops rows
+    packed, vertex_body, tet_body, slot, fits = physics.pack_bodies(meshes, tets + 5, verts + 3)
+    assert bool(jnp.all(fits))
+    assert int(packed.tet_mask.sum()) == tets and int(packed.vertex_mask.sum()) == verts
+    np.testing.assert_allclose(float(physics.volume(packed)),
+                               sum(float(physics.volume(jax.tree.map(lambda a: a[b], meshes)))
+                                   for b in range(3)), rtol=1e-6)
+    assert list(np.bincount(np.asarray(tet_body), minlength=4)) == (
+        list(np.asarray(meshes.tet_mask.sum(1))) + [5])
+    run = jax.jit(lambda m: physics.simulate_bodies(m, mat, 5, max_tets=tets + 5,
+                                                    max_vertices=verts + 3, record_every=1))
+    out = run(meshes)
+    alone = jax.jit(lambda m: physics.simulate(m, mat, 5))(packed)
+    x = np.asarray(alone.positions)
+    s, real = np.asarray(slot), np.asarray(meshes.vertex_mask)
+    for b in range(3):
+        np.testing.assert_allclose(np.asarray(out.positions[b])[real[b]], x[s[b][real[b]]],
+                                   atol=1e-6)
+        mass = np.asarray(physics.init(packed, mat)[0].mass)[s[b][real[b]]]
+        np.testing.assert_allclose(np.asarray(out.centroid[b, -1]),
+                                   mass @ x[s[b][real[b]]] / mass.sum(), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(out.frames[:, -1]), np.asarray(out.positions))
+    # padded vertex slots come back where they started
+    np.testing.assert_array_equal(np.asarray(out.positions)[~real],
+                                  np.asarray(meshes.vertices)[~real])
+
+
+def test_packed_bodies_agree_with_each_body_alone_and_the_budget_is_enforced():
+    meshes = dataclasses.replace(_different_bodies(), edge_colours=None, tet_colours=None)
+    mat = physics.Material(0.9, 0.9, 0.6, 0.5)
+    tets, verts = physics.packed_size(meshes)
+    pack = jax.jit(lambda m, t: physics.simulate_bodies(m, mat, 60, max_tets=t,
+                                                        max_vertices=verts), static_argnums=1)
+    out = pack(meshes, tets)
+    plain = jax.jit(jax.vmap(lambda m: physics.simulate(m, mat, 60)))(meshes)
+    # the packed mesh is coloured as a whole, so the sweep visits rows in another order
+    # than each body coloured alone: the same physics to the solver's order dependence
+    np.testing.assert_allclose(out.centroid, plain.centroid, atol=1e-4)
+    assert not np.any(np.asarray(out.failed))
+    # one tet short: the last body is left out and comes back failed, the others run
+    short = pack(meshes, tets - 1)
+    np.testing.assert_array_equal(np.asarray(short.failed), [False, False, True])
+    np.testing.assert_allclose(short.centroid[:2], plain.centroid[:2], atol=1e-4)
+    with pytest.raises(ValueError, match=f"{tets} real tets.*max_tets={tets - 1}"):
+        physics.simulate_bodies(meshes, mat, 1, max_tets=tets - 1, max_vertices=verts)
+    with pytest.raises(ValueError, match="both max_tets and max_vertices"):
+        physics.simulate_bodies(meshes, mat, 1, max_tets=tets)
+    with pytest.raises(ValueError, match="gauss_seidel"):
+        physics.simulate_bodies(meshes, mat, 1, max_tets=tets, max_vertices=verts,
+                                config=physics.SimConfig(solver="gauss_seidel"))
+    with pytest.raises(ValueError, match="max_vertices must be a static int"):
+        physics.pack_bodies(meshes, tets, 2.5)
+
+
 @pytest.mark.slow  # tests/test_gradient.py checks every gait parameter, phase included
 def test_gradient_wrt_smooth_phase_matches_finite_differences():
     with jax.enable_x64(True):

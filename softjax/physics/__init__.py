@@ -12,7 +12,9 @@ frame. One module per stage, in the style of MJX's `_src`:
 * `solver`: `step`, and the Gauss-Seidel passes (Jacobi for rows a colouring missed);
 * `contact`: the ground with Coulomb friction, and hanging-node ties;
 * `actuation`: muscles' square waves and the stiffness cycle;
-* `layout`: `init`, and `simulate`, `simulate_population`, `simulate_bodies`.
+* `layout`: `init`, and `simulate`, `simulate_population`, `simulate_bodies` (with
+  `pack_bodies`: different bodies at the cost of their real tets).
+* `bodies`: per-body sums over a disjoint mesh, in equal blocks or packed.
 
 The physics and its parameter mapping are written down in `docs/physics.md`.
 """
@@ -23,6 +25,8 @@ from softjax.physics.layout import (
     centroid,
     disjoint_union,
     init,
+    pack_bodies,
+    packed_size,
     population_batch,
     simulate,
     simulate_bodies,
@@ -46,7 +50,7 @@ from softjax.physics.types import (
 __all__ = [
     "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "SOLVERS", "Material", "Model", "Muscles",
     "Rollout", "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union",
-    "init", "moduli", "population_batch", "simulate",
+    "init", "moduli", "pack_bodies", "packed_size", "population_batch", "simulate",
     "simulate_bodies", "simulate_population", "smooth_square_wave", "square_wave", "step",
     "volume", "young_modulus",
 ]

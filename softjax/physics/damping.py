@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from softjax.physics import bodies
 from softjax.physics.constraints import cross, edge_cofactors
 from softjax.physics.types import Model
 
@@ -39,7 +40,10 @@ def _solve3(a, b):
 
 def damp_deformation(model: Model, x, v, rate, dt):
     """Velocities `[V, 3, P]` with each body's deformation velocity scaled by
-    `exp(-rate dt)` (`rate` `[P]`, 1/s); per body of a disjoint mesh when `segments > 1`."""
+    `exp(-rate dt)` (`rate` `[P]`, 1/s); per body of a disjoint mesh when `segments > 1`
+    (in equal blocks here, packed in `_damp_packed`)."""
+    if model.vertex_body is not None:
+        return _damp_packed(model, x, v, rate, dt)
     s = model.segments
     shape = x.shape
     m = model.mass.reshape(s, -1)[:, :, None, None]  # [S, Vs, 1, 1]
@@ -58,6 +62,27 @@ def damp_deformation(model: Model, x, v, rate, dt):
     damped = rigid + (vs - rigid) * keep
     moving = (model.inv_mass > 0).reshape(s, -1)[:, :, None, None]
     return jnp.where(moving, damped, vs).reshape(shape)
+
+
+def _damp_packed(model: Model, x, v, rate, dt):
+    """`damp_deformation` for packed bodies (`physics.bodies`): the same sums, per body
+    through each vertex's body id."""
+    total_of, spread = (lambda a: bodies.vertex_sum(model, a)), (
+        lambda a: bodies.to_vertices(model, a))
+    m = model.mass[:, None, None]  # [V, 1, 1]
+    total = jnp.maximum(total_of(m), 1e-30)  # [S, 1, 1]
+    xc = total_of(m * x) / total  # [S, 3, P]
+    vc = total_of(m * v) / total
+    r = x - spread(xc)
+    momentum = total_of(m * cross(r, v - spread(vc)))  # [S, 3, P]
+    rr = total_of(jnp.sum(m * r * r, 1))  # [S, P]
+    outer = total_of(m[..., None, :] * r[:, :, None, :] * r[:, None, :, :])  # [S, 3, 3, P]
+    inertia = rr[:, None, None] * jnp.eye(3, dtype=x.dtype)[None, :, :, None] - outer
+    spin = _solve3(inertia, momentum)  # [S, 3, P]
+    rigid = spread(vc) + cross(spread(spin), r)
+    keep = jnp.exp(-rate * dt)  # [P]
+    damped = rigid + (v - rigid) * keep
+    return jnp.where((model.inv_mass > 0)[:, None, None], damped, v)
 
 
 def viscous_weights(model: Model, h):

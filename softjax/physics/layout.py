@@ -16,6 +16,7 @@ import numpy as np
 
 from softjax.mesh.colouring import uncoloured_rows, with_colouring
 from softjax.mesh.tetmesh import TetMesh
+from softjax.physics import bodies
 from softjax.physics.actuation import muscle_patches
 from softjax.physics.constraints import rest_edges, rest_metric
 from softjax.physics.solver import step
@@ -89,6 +90,8 @@ def init(
     initial_velocity=None,
     num_bodies: int = 1,
     segments: int = 1,
+    vertex_body=None,
+    tet_body=None,
 ) -> tuple[Model, SimState]:
     """Build the model and the initial state of `num_bodies` bodies sharing `mesh`.
 
@@ -107,6 +110,9 @@ def init(
         segments: > 1 when `mesh` is that many disjoint bodies of equal size laid end to end
             (`disjoint_union`, with `num_bodies` 1): centroids and failure flags are then
             per body (static).
+        vertex_body, tet_body: with `segments`, the body of each vertex `i32[V]` and tet
+            `i32[T]` of a packed mesh (`pack_bodies`; `segments` marks padding); None for
+            equal blocks.
     """
     check_mesh(mesh)
     mesh, config = resolve_solver(mesh, config)
@@ -148,8 +154,10 @@ def init(
                   rest_metric=metric.astype(dtype), rest_det_inverse=det_inverse.astype(dtype),
                   tie_count=rows_at_vertex(mesh.ties, mesh.tie_mask.astype(dtype), num_v),
                   jacobi_rows=jacobi_rows, jacobi_count=jacobi_count,
+                  any_jacobi=jnp.any(jacobi_rows),
                   material=material, muscles=muscles, cycle=stiffness_cycle, config=config,
-                  patch=patch, segments=segments)
+                  patch=patch, vertex_body=vertex_body, tet_body=tet_body,
+                  segments=segments)
     positions = jnp.broadcast_to(x[:, :, None], (num_v, 3, p))
     v = jnp.zeros((num_v, 3, p), dtype)
     if initial_velocity is not None:
@@ -176,6 +184,9 @@ def centroid(model: Model, positions):
     """Mass-weighted centroid of the real vertices, `[P, 3]` (m); of each body of a disjoint
     mesh, `[segments, 3]`, when `model.segments > 1`."""
     m = model.mass
+    if model.vertex_body is not None:  # packed bodies
+        total = bodies.vertex_sum(model, m[:, None] * positions[..., 0])
+        return total / jnp.maximum(bodies.vertex_sum(model, m), 1e-12)[:, None]
     if model.segments > 1:
         s = model.segments
         m = m.reshape(s, -1)
@@ -245,6 +256,72 @@ def disjoint_union(meshes: TetMesh) -> TetMesh:
         tet_colours=table(meshes.tet_colours, meshes.tets.shape[1]))
 
 
+def pack_bodies(meshes: TetMesh, max_tets: int, max_vertices: int):
+    """The real rows of a stacked batch of `B` padded meshes, packed body after body into
+    one disjoint mesh of `max_tets` tet and `max_vertices` vertex slots (jittable), so that
+    small bodies do not pay for the largest one's padding.
+
+    Bodies are taken in order while they fit: body `b` is packed when it and every body
+    before it fit the budget; the rest are left out (`fits` False; `simulate_bodies` fails
+    them). Ties, edges and faces keep their `B x R` slots, renumbered (masked for bodies
+    left out). The packed mesh has no colouring (the solver colours it in `jit`).
+
+    Returns:
+        `(mesh, vertex_body, tet_body, vertex_slot, fits)`: the packed `TetMesh`; the body of
+        each packed vertex `i32[max_vertices]` and tet `i32[max_tets]` (`B` for padding);
+        where each body's vertex went `i32[B, V]` (`max_vertices` for padding and bodies
+        left out); `bool[B]`.
+    """
+    if isinstance(max_tets, bool) or not isinstance(max_tets, int) or max_tets < 1:
+        raise ValueError(f"max_tets must be a static int >= 1, got {max_tets!r}")
+    if (isinstance(max_vertices, bool) or not isinstance(max_vertices, int)
+            or max_vertices < 4):
+        raise ValueError(f"max_vertices must be a static int >= 4, got {max_vertices!r}")
+    b, v = meshes.vertices.shape[:2]
+    vm, tm = meshes.vertex_mask, meshes.tet_mask
+    nv, nt = jnp.sum(vm, 1, dtype=jnp.int32), jnp.sum(tm, 1, dtype=jnp.int32)
+    vend, tend = jnp.cumsum(nv), jnp.cumsum(nt)
+    fits = (vend <= max_vertices) & (tend <= max_tets)
+    vm, tm = vm & fits[:, None], tm & fits[:, None]
+    slot = jnp.where(vm, (vend - nv)[:, None] + jnp.cumsum(vm, 1, dtype=jnp.int32) - 1,
+                     max_vertices)  # [B, V]
+    tslot = jnp.where(tm, (tend - nt)[:, None] + jnp.cumsum(tm, 1, dtype=jnp.int32) - 1,
+                      max_tets).reshape(-1)  # [B T]
+    body = lambda n: jnp.broadcast_to(jnp.arange(b, dtype=jnp.int32)[:, None], (b, n))
+
+    def renumber(rows):  # [B, R, k] vertex indices -> packed ones
+        r = jnp.clip(rows, 0, v - 1).reshape(b, -1)
+        return jnp.take_along_axis(slot, r, 1).reshape(rows.shape)
+
+    def keep_slots(rows, mask):
+        ok = mask & fits[:, None]
+        return (jnp.where(ok[..., None], renumber(rows), 0).reshape(-1, rows.shape[-1]),
+                ok.reshape(-1))
+
+    into = lambda size, fill, dest, values: jnp.full((size,) + values.shape[1:], fill,
+                                                      values.dtype).at[dest].set(
+        values, mode="drop")
+    flat_slot = slot.reshape(-1)
+    tets = into(max_tets, 0, tslot, renumber(meshes.tets).reshape(-1, 4))
+    edges, edge_mask = keep_slots(meshes.edges, meshes.edge_mask)
+    faces, face_mask = keep_slots(meshes.faces, meshes.face_mask)
+    ties, tie_mask = keep_slots(meshes.ties, meshes.tie_mask)
+    mesh = TetMesh(
+        vertices=into(max_vertices, 0.0, flat_slot, meshes.vertices.reshape(-1, 3)),
+        tets=tets, vertex_mask=into(max_vertices, False, flat_slot, vm.reshape(-1)),
+        tet_mask=into(max_tets, False, tslot, tm.reshape(-1)), edges=edges,
+        edge_mask=edge_mask, faces=faces, face_mask=face_mask, ties=ties, tie_mask=tie_mask)
+    vertex_body = into(max_vertices, b, flat_slot, body(v).reshape(-1))
+    tet_body = into(max_tets, b, tslot, body(meshes.tets.shape[1]).reshape(-1))
+    return mesh, vertex_body, tet_body, slot, fits
+
+
+def packed_size(meshes: TetMesh) -> tuple[int, int]:
+    """The real tets and vertices of a (concrete) stacked batch: the smallest budget of
+    `pack_bodies` / `simulate_bodies(max_tets=, max_vertices=)` that packs every body."""
+    return (int(np.asarray(meshes.tet_mask).sum()), int(np.asarray(meshes.vertex_mask).sum()))
+
+
 def simulate_bodies(
     meshes: TetMesh,
     material: Material,
@@ -252,6 +329,8 @@ def simulate_bodies(
     stiffness_cycle: StiffnessCycle | None = None,
     config: SimConfig = SimConfig(),
     record_every: int | None = None,
+    max_tets: int | None = None,
+    max_vertices: int | None = None,
 ) -> Rollout:
     """Simulate `B` differently shaped bodies (a stacked batch of padded meshes of one
     shape, e.g. grown bodies) with one material; returns a `Rollout` with leading axis `B`.
@@ -267,6 +346,12 @@ def simulate_bodies(
             start (each body by itself; they never touch, whatever their positions).
         material: `Material` with scalar leaves, shared.
         num_steps, stiffness_cycle, config, record_every: as for `simulate`.
+        max_tets, max_vertices: give both to pack the bodies' real rows into that many
+            slots (`pack_bodies`) instead of laying out every body at the padded size: the
+            cost follows the real tets. The packed mesh is coloured in `jit` (solver "auto"
+            runs "hybrid"; "gauss_seidel" is refused). A body past the budget, and every
+            body after it, is not simulated and comes back failed (concrete input over the
+            budget raises instead); `packed_size` gives the budget that fits a batch.
     """
     check_steps(num_steps, record_every)
     if meshes.vertices.ndim != 3:
@@ -277,6 +362,9 @@ def simulate_bodies(
             raise ValueError(f"simulate_bodies shares one material: material.{n} must be a "
                              f"scalar, got shape {jnp.shape(getattr(material, n))}")
     b, v = meshes.vertices.shape[:2]
+    if max_tets is not None or max_vertices is not None:
+        return _simulate_packed(meshes, material, num_steps, stiffness_cycle, config,
+                                record_every, max_tets, max_vertices)
     # resolved before the bodies are laid side by side, as `simulate` resolves one body: each
     # body coloured alone (the tables' shapes then do not depend on the batch), and an "auto"
     # that colours them runs "hybrid" as it does there
@@ -292,6 +380,40 @@ def simulate_bodies(
         positions=per_body(out.positions[0]), velocities=per_body(out.velocities[0]),
         frames=None if out.frames is None else jnp.moveaxis(
             out.frames[0].reshape((-1, b, v, 3)), 1, 0))
+
+
+def _simulate_packed(meshes, material, num_steps, stiffness_cycle, config, record_every,
+                     max_tets, max_vertices) -> Rollout:
+    if max_tets is None or max_vertices is None:
+        raise ValueError(f"simulate_bodies packs with both max_tets and max_vertices, got "
+                         f"max_tets={max_tets!r}, max_vertices={max_vertices!r}")
+    if config.solver == "gauss_seidel":
+        raise ValueError("simulate_bodies(max_tets=...) colours the packed bodies in jit, "
+                         "which can miss rows: use solver 'auto' or 'hybrid', not "
+                         "'gauss_seidel'")
+    if not isinstance(meshes.tet_mask, jax.core.Tracer):
+        tets, verts = packed_size(meshes)
+        if tets > max_tets or verts > max_vertices:
+            raise ValueError(f"the {meshes.vertices.shape[0]} bodies hold {tets} real tets and "
+                             f"{verts} vertices, over the budget max_tets={max_tets}, "
+                             f"max_vertices={max_vertices} (packed_size gives the budget)")
+    b, v = meshes.vertices.shape[:2]
+    packed, vertex_body, tet_body, slot, fits = pack_bodies(meshes, max_tets, max_vertices)
+    model, state = init(packed, material, None, stiffness_cycle,
+                        resolved_config(config, False), segments=b,
+                        vertex_body=vertex_body, tet_body=tet_body)
+    state = dataclasses.replace(state, failed=~fits)
+    out = _rollout(model, state, num_steps, record_every)
+    real = (meshes.vertex_mask & fits[:, None])[..., None]  # [B, V, 1]
+    at = jnp.minimum(slot, max_vertices - 1)
+    unpack = lambda a, rest: jnp.where(real, a[at], rest)  # [Vp, 3] -> [B, V, 3]
+    frames = None
+    if out.frames is not None:
+        frames = jnp.where(real[:, None], jnp.moveaxis(out.frames[0][:, at], 1, 0),
+                           meshes.vertices[:, None])
+    return out._replace(positions=unpack(out.positions[0], meshes.vertices),
+                        velocities=unpack(out.velocities[0], jnp.zeros_like(meshes.vertices)),
+                        frames=frames)
 
 
 def simulate_population(

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from softjax.physics import actuation, constraints, contact, damping
+from softjax.physics import actuation, bodies, constraints, contact, damping
 from softjax.physics.material import moduli
 from softjax.physics.types import Model, SimState
 
@@ -127,7 +127,9 @@ def jacobi(model: Model, a, update):
     scaled by `omega / n`, `n` the most such tets at any of its vertices: the changes stay
     equal and opposite within each tet, so momentum is kept. Averaging softens these tets;
     `docs/physics.md` says why a body should not rely on it."""
-    idx = row_order(model.mesh.tets.shape[0], model.segments)
+    # a packed mesh's bodies are not equal blocks: one spread over all its rows
+    idx = row_order(model.mesh.tets.shape[0],
+                    model.segments if model.vertex_body is None else 1)
     t, d = update(a, idx, model.jacobi_rows[idx])
     scale = model.config.omega / jnp.max(model.jacobi_count[t], axis=-1)  # [W]
     return a.at[t].add(d * scale[:, None, None, None])
@@ -138,7 +140,10 @@ def project(model: Model, a, update):
     rows it misses (none for a complete colouring) by Jacobi."""
     a = gauss_seidel(model, a, update)
     if model.config.solver == "hybrid":
-        a = jacobi(model, a, update)
+        # a full pass over the rows: skipped when the colouring missed none (most grown
+        # bodies; under vmap over bodies the cond computes both sides and selects)
+        a = jax.lax.cond(model.any_jacobi, lambda a: jacobi(model, a, update),
+                         lambda a: a, a)
     return a
 
 
@@ -160,10 +165,11 @@ def _check_failures(model: Model, state: SimState, x, v) -> SimState:
             ok = ok & ~jnp.any(inverted(model, x), 0)
         keep = ok
     else:  # per body of a disjoint mesh (P = 1): [segments]
-        ok = jnp.all(good.reshape(model.segments, -1), 1) & ~state.failed
+        bad = bodies.vertex_sum(model, (~jnp.all(good, (1, 2))).astype(jnp.int32)) > 0
         if cfg.fail_on_inversion:
-            ok = ok & ~jnp.any(inverted(model, x).reshape(model.segments, -1), 1)
-        keep = jnp.repeat(ok, x.shape[0] // model.segments)[:, None, None]
+            bad = bad | bodies.tet_any(model, inverted(model, x)[:, 0])
+        ok = ~bad & ~state.failed
+        keep = bodies.to_vertices(model, ok)[:, None, None]
     return SimState(positions=jnp.where(keep, x, state.positions),
                     velocities=jnp.where(keep, v, jnp.zeros_like(v)),
                     step=state.step + 1, failed=~ok)

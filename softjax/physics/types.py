@@ -274,6 +274,7 @@ class Model:
     tie_count: Float[Array, " V"]
     jacobi_rows: Bool[Array, " T"]  # the tets the Jacobi pass projects (all, or leftovers)
     jacobi_count: Float[Array, " V"]
+    any_jacobi: Bool[Array, ""]  # some tet is in `jacobi_rows` (the hybrid pass runs)
     material: Material  # leaves f[P]
     muscles: Muscles | None  # leaves [M, P] / pairs [M, 2, P]
     cycle: StiffnessCycle | None
@@ -281,7 +282,11 @@ class Model:
     # with `config.muscle_radius > 0`: each muscle end's weights over the vertices,
     # `f[M, 2, V, P]`, summing to 1 per end (`actuation.muscle_patches`)
     patch: jax.Array | None = None
-    # > 1: the mesh is `segments` disjoint bodies of equal vertex count laid end to end
+    # a packed disjoint mesh (`layout.pack_bodies`): the body of each vertex `i32[V]` and tet
+    # `i32[T]`, `segments` for the padding rows; None for equal blocks (`physics.bodies`)
+    vertex_body: jax.Array | None = None
+    tet_body: jax.Array | None = None
+    # > 1: the mesh is `segments` disjoint bodies laid end to end, in equal blocks or packed
     # (`simulate_bodies`); centroids and failure flags are then per body (P must be 1).
     segments: int = dataclasses.field(default=1, metadata=dict(static=True))
 
