@@ -45,7 +45,7 @@ jax.config.update("jax_enable_x64", True)
 
 from bench.physics import machine, versions, write_section  # noqa: E402
 from softjax import physics  # noqa: E402
-from softjax.coevo import gait_material  # noqa: E402
+from softjax.coevo import developmental, gait_material  # noqa: E402
 from softjax.lsystem import TABLE2, grow, random_genome  # noqa: E402
 from softjax.mesh import (  # noqa: E402
     caterpillar,
@@ -253,8 +253,9 @@ def motion_rows(substeps, store):
             continue
         row = {"robot": name, "default_substeps": cfg.substeps}
         m = f64(mesh)
-        if cycle is not None:
-            m = uncoloured(m)  # as the developmental scheme simulates grown bodies
+        if cycle is not None:  # coloured as the developmental scheme colours grown bodies
+            m = developmental.colour_grown(uncoloured(m))
+            cfg = developmental.body_sim(developmental.Config(sim=cfg))
         tets = np.asarray(mesh.tets)[np.asarray(mesh.tet_mask)]
         for n in substeps:
             r = rollout(m, material, steps, dataclasses.replace(cfg, substeps=n),

@@ -43,6 +43,7 @@ from softjax import compiler, lsystem, physics, sharding
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
+from softjax.mesh import colouring
 
 ITERATION_SCHEDULES = ("fixed", "linear")
 TRAJECTORIES = ("final", "mean", "max")
@@ -237,20 +238,37 @@ def stage_iterations(iterations, stages: int):
     return jnp.maximum((j * iterations + stages - 1) // stages, 1).astype(jnp.int32)
 
 
+# The tet colour table of a grown body holds `GROWN_TET_SLACK * max_tets` slots (the solver's
+# cost per pass follows the table, padding included), less than a jit colouring's default
+# (`colouring.TET_SLACK`, 1.8, sized for voxel meshes). Measured on 32 random genomes each
+# (2026-12-22): grown into 64, 96 and 512 tets all colour completely from 1.3 on; into 4096, 10
+# of 32 miss rows at 1.4 against 9 at 1.8, those bodies having vertices in 51-296 tets, which
+# no width fixes (their missed rows take the hybrid's Jacobi pass).
+GROWN_TET_SLACK = 1.4
+
+
+def colour_grown(mesh):
+    """One grown body (no batch axis) with the tet colouring its rollouts use (jittable):
+    `colouring.with_colouring` at `GROWN_TET_SLACK`."""
+    width = colouring.default_width(mesh.tets.shape[0], colouring.NUM_COLOURS, GROWN_TET_SLACK)
+    return colouring.with_colouring(mesh, colouring.NUM_COLOURS, tet_width=width,
+                                    colour_edges=False)[0]
+
+
 def body_sim(config: Config) -> physics.SimConfig:
-    """The simulator settings grown bodies are rolled out with: `config.sim`. Its solver
-    "auto" colours each grown body in `jit` (`physics.layout.resolve_solver`) and runs
-    Gauss-Seidel, with averaged Jacobi only for tets a colouring missed ("hybrid")."""
-    return config.sim
+    """The simulator settings grown bodies are rolled out with: `config.sim`, its solver
+    "auto" resolved to "hybrid" (Gauss-Seidel over `colour_grown`'s table, with averaged
+    Jacobi only for tets the colouring missed)."""
+    return physics.layout.resolved_config(config.sim, False)
 
 
 def simulate_grown(meshes, config: Config, num_steps: int | None = None,
                    record_every: int | None = None) -> physics.Rollout:
     """Roll out a stacked batch of grown bodies under the stiffness cycle, as the scheme's
-    evaluation does: `physics.simulate_bodies` (one disjoint mesh, each body coloured in
-    `jit` by the solver).
+    evaluation does: each body coloured in `jit` (`colour_grown`), then
+    `physics.simulate_bodies` (one disjoint mesh).
     Returns a `physics.Rollout` with a leading batch axis."""
-    return physics.simulate_bodies(meshes, physics.Material.best_guess(),
+    return physics.simulate_bodies(jax.vmap(colour_grown)(meshes), physics.Material.best_guess(),
                                    config.steps if num_steps is None else num_steps,
                                    stiffness_cycle=stiffness_cycle(config), config=body_sim(config),
                                    record_every=record_every)
@@ -386,11 +404,10 @@ def score(config: Config):
 
 def robot(best: dict, config: Config) -> schemes.Robot:
     """A `best(state, config)` dict as the robot its fitness was scored as: the genome grown
-    for the iterations of its generation, uncoloured (the solver colours it in jit, as in
-    the evaluation, `simulate_grown`)."""
+    for the iterations of its generation, coloured as in the evaluation (`colour_grown`)."""
     last = max(int(best["generation"]) - 1, 0)
     grown = phenotype(np.asarray(best["genome"], np.int32), config, last)
-    return schemes.Robot(grown.mesh, physics.Material.best_guess(), None,
+    return schemes.Robot(colour_grown(grown.mesh), physics.Material.best_guess(), None,
                          stiffness_cycle(config), body_sim(config), config.steps, score(config))
 
 

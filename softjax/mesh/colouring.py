@@ -38,6 +38,7 @@ from softjax.mesh.tetmesh import TetMesh
 # colours, so the cap bites); edges at most 1.30 (lozenge "medlow"). Padding adds slack.
 EDGE_SLACK = 1.4
 TET_SLACK = 1.8
+NUM_COLOURS = 48  # `with_colouring`'s default number of colours
 
 
 def _check_static(name: str, value, lowest: int) -> int:
@@ -147,7 +148,7 @@ def uncoloured_rows(
 
 def with_colouring(
     mesh: TetMesh,
-    num_colours: int = 48,
+    num_colours: int = NUM_COLOURS,
     edge_width: int | None = None,
     tet_width: int | None = None,
     colour_edges: bool = True,
