@@ -100,7 +100,8 @@ def test_the_filter_selects_steady_movers_not_upright_ones():
 
 
 # Table 1 at the quick scale (RESULTS "Table 1"): 5 seeds of the resolution-scaling sweep at
-# the smoothed-edge default, each best replayed at 4x; about 70 min on one core.
+# the gait default (smoothed edges, 2 cm muscle patches), each best replayed at 4x; about 70
+# min on one core.
 TABLE1_SEEDS = (0, 1, 2, 3, 4)
 
 
@@ -111,21 +112,21 @@ def assert_table1_findings(data: dict):
     replays = {c: np.array(v, float) for c, v in data["replays"].items()}
     keeps = lambda cells: sum(int(np.sum(replays[c][:, 1] >= 0.8 * replays[c][:, 0]))
                               for c in cells)
-    low_cells = [c for c in data["cells"] if c[0] in ("low", "medlow")]
-    med_cells = [c for c in data["cells"] if c[0] == "med"]
     n = len(data["seeds"])
-    # converged in the step on low and medlow (14 of 15 keep 80 % at 4x), not on med (0 of 15)
-    assert keeps(low_cells) >= 0.8 * n * len(low_cells), replays
-    assert keeps(med_cells) <= 0.2 * n * len(med_cells), replays
+    # converged in the step on every mesh (29 of 30 keep 80 % at 4x), med included
+    for mesh in ("low", "medlow", "med"):
+        cells = [c for c in data["cells"] if c[0] == mesh]
+        assert keeps(cells) >= 0.8 * n * len(cells), (mesh, replays)
     # scaling the resolution saves time: two switches ending on med take under 2/3 of static
     seconds = {c: np.mean(v) for c, v in data["seconds"].items()}
     assert seconds[("med", 2)] < (2 / 3) * seconds[("med", 0)], seconds
     # on medlow a switch costs fitness: switched below static on most seeds
     diff = np.array(data["fitness"][("medlow", 1)]) - np.array(data["fitness"][("medlow", 0)])
     assert np.sum(diff < 0) >= 0.8 * n, diff
-    # Figs. 9/11: a switch does not lower the best fitness (at most one in ten does)
+    # Figs. 9/11: most switches raise the best fitness, and some lower it (4 of 20)
     ratios = np.array(data["ratios"])
-    assert ratios.size == n * 4 and np.sum(ratios < 1) <= 0.1 * ratios.size, ratios
+    assert ratios.size == n * 4, ratios
+    assert np.sum(ratios > 1) >= 0.6 * ratios.size and np.any(ratios < 1), ratios
     # Fig. 10: fitness jumps come with new materials more often than other steps (p < 0.05)
     t = np.array(data["transitions"], bool)
     table = [[np.sum(t[:, 0] & t[:, 1]), np.sum(t[:, 0] & ~t[:, 1])],
