@@ -1,0 +1,7 @@
+- scheme=gait_material
+- preset=paper
+- mesh=low
+- seed=0
+- run_dir=outputs/paper_gm
+- checkpoint.every=1
+- progress.bar=false
