@@ -196,6 +196,7 @@ def resumed_config(cfg: DictConfig, run_dir: Path,
             value = OmegaConf.to_container(node, resolve=True) \
                 if isinstance(node, DictConfig | ListConfig) else node
             _set_path(merged, k, value)
+    _pin_sim_defaults(merged, run_dir, {o.key_or_group for o in parsed})
     merged["resume"] = True
     merged["run_dir"] = str(run_dir)
     out = OmegaConf.merge(OmegaConf.structured(app_config.AppConfig), {
@@ -218,6 +219,46 @@ def resumed_config(cfg: DictConfig, run_dir: Path,
     log.info("resuming %s with its config.yaml%s", run_dir,
              f" and {' '.join(changed)}" if changed else "")
     return out
+
+
+def _checkpointed_sim(run_dir: Path) -> dict | None:
+    """The resolved `SimConfig` fields of the newest readable checkpoint of the run (or of
+    one of an experiment's sub-runs), from its fingerprint; None when there is none."""
+    from experiments.checkpoint import Checkpointer, CorruptCheckpoint
+
+    for folder in [run_dir / "checkpoints", *sorted(run_dir.glob("*/checkpoints"))]:
+        if not folder.is_dir():
+            continue
+        ckpt = Checkpointer(folder)
+        try:
+            step = ckpt.latest_step()
+            if step is not None:
+                return dict(ckpt.fingerprint(step).get("config", {}).get("sim", {}))
+        except CorruptCheckpoint:
+            continue
+        finally:
+            ckpt.close()
+    return None
+
+
+def _pin_sim_defaults(merged: dict, run_dir: Path, stated: set[str]) -> None:
+    """A `sim.*` left null in a run's config.yaml means the scheme's default when the run
+    started; a resume takes that value from the checkpoint, so that a default changed since
+    does not change (or refuse) the run. A field the checkpoint predates takes the value
+    that did what the run did (`config.ADDED_FIELDS`). What the command line states stays."""
+    sim = merged.get("sim")
+    if not isinstance(sim, dict) or "sim" in stated:
+        return
+    pinned = _checkpointed_sim(run_dir)
+    if pinned is None:
+        return
+    for key, value in sim.items():
+        if value is not None or f"sim.{key}" in stated:
+            continue
+        if key in pinned:
+            sim[key] = pinned[key]
+        elif f"sim.{key}" in app_config.ADDED_FIELDS:
+            sim[key] = app_config.ADDED_FIELDS[f"sim.{key}"]
 
 
 def _set_path(tree: dict, dotted: str, value) -> None:
