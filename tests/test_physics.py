@@ -545,6 +545,21 @@ def test_uncoloured_bodies_resolve_their_solver_as_one_body_does():
     fast = jax.jit(lambda m: physics.simulate_bodies(m, mat, 60))(meshes)
     plain = jax.jit(jax.vmap(lambda m: physics.simulate(m, mat, 60)))(meshes)
     np.testing.assert_allclose(fast.centroid, plain.centroid, atol=2e-6)
+    # the union's jit colouring leaves its last colours empty for every body: the union skips
+    # them (`solver.gauss_seidel`), one body alone under vmap cannot; the same numbers, and
+    # the same derivative through the skipped passes
+    table = np.asarray(jax.vmap(physics.layout.colour)(meshes).tet_colours)
+    assert not np.any(table[:, -1] >= 0) and np.any(table[:, 0] >= 0)
+    # (float64: in float32 these derivatives after the landing carry rounding noise of about
+    # 1e-3 m per unit stiffness)
+    lift = lambda run: lambda s: jnp.sum(run(physics.Material(s, s, 0.6, 0.5)).centroid[:, -1, 2])
+    with jax.enable_x64(True):
+        m64 = dataclasses.replace(meshes, vertices=meshes.vertices.astype(jnp.float64))
+        grad_fast = jax.jit(jax.grad(lift(lambda m: physics.simulate_bodies(m64, m, 8))))(0.9)
+        grad_plain = jax.jit(jax.grad(lift(lambda m: jax.vmap(
+            lambda b: physics.simulate(b, m, 8))(m64))))(0.9)
+    assert abs(float(grad_plain)) > 1e-3  # landing, the stiffness moves the bodies
+    np.testing.assert_allclose(grad_fast, grad_plain, rtol=1e-7)
     assert physics.layout.resolved_config(physics.SimConfig(), False).solver == "hybrid"
     with pytest.raises(ValueError, match="tet_colours"):
         physics.simulate_bodies(meshes, mat, 1, config=physics.SimConfig(solver="gauss_seidel"))

@@ -20,6 +20,7 @@ XPBD's compliance. Every array is `[rows, ..., P]`, the population innermost.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from softjax.physics.types import Model
@@ -68,6 +69,9 @@ def rest_metric(vertices, tets):
 # Below this volume ratio a tet's isochoric term stops following J (it is undefined at J <= 0);
 # the volumetric constraint alone then pushes the tet back out.
 J_MIN = 0.05
+# below this many rounding units of strain a tet's isochoric constraint is at rest for
+# derivatives (`tet_terms`)
+REST_STRAIN = 30.0
 
 
 def tet_terms(model: Model, x, idx):
@@ -100,6 +104,15 @@ def tet_terms(model: Model, x, idx):
     # d Ibar = J^(-2/3) d tr F^T F - 2/3 J^(-5/3) tr F^T F d J (J held where clamped)
     dj = jnp.where(ok, (2.0 / 3.0) * (ic3 + 3.0) / (j23 * jc), 0.0)
     gd = (2.0 * qd / j23[:, None, None] - dj[:, None, None] * gj) / (2.0 * cd[:, None, None])
+    # `sqrt(Ibar - 3)` has no derivative at rest: its gradient's direction turns with the
+    # rounding of a tet that is not deformed, and the derivative of that gradient goes as
+    # 1 / C_D. A rollout differentiated through tets at rest to within rounding (a body in
+    # free fall, float32) then multiplies these by the thousand and overflows within a few
+    # frames. Below `REST_STRAIN` the isochoric term is held constant for derivatives; the
+    # values are unchanged.
+    at_rest = ibar3 < (REST_STRAIN * jnp.finfo(ibar3.dtype).eps) ** 2
+    cd = jnp.where(at_rest, jax.lax.stop_gradient(cd), cd)
+    gd = jnp.where(at_rest[:, None, None], jax.lax.stop_gradient(gd), gd)
     g = jnp.stack([gd, gj], 1)  # [W, 2, 3, 3, P]
     g = jnp.concatenate([-jnp.sum(g, 2, keepdims=True), g], 2)  # [W, 2, 4, 3, P]
     return t, jnp.stack([cd, j1], 1), g
