@@ -115,6 +115,14 @@ def gauss_seidel(model: Model, a, update):
     # cent. A derivative is always taken through the loop (`_unrolled_sweep`).
     # BENCHMARKS.md, '## Colour loop'.
     if table.shape[0] > UNROLL_COLOURS or a.shape[-1] == 1:
+        if model.segments > 1:
+            # a disjoint mesh's table is coloured in jit (grown or packed bodies): its
+            # greedy colours fill from the lowest, so the last of its 48 are often empty for
+            # every body; such a colour is skipped. (Not for one body: `jax.vmap` over bodies
+            # would turn the branch into a select that computes the pass anyway.)
+            step = colour
+            colour = lambda a, row: jax.lax.cond(jnp.any(row >= 0), step, lambda a, _: a,
+                                                 a, row)
         return _sweep(colour, a, table, (), 1)
     # the custom_jvp differentiates its explicit arguments only: the step's closure is
     # made explicit (`consts`)
