@@ -96,13 +96,14 @@ def ensemble(robot: robots.Robot, substeps: int, size: int,
 
 def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | None = None,
               seed: int = 1, viscosity: float | None = None, ensemble_size: int = 0,
-              smooth_wave: bool | None = None) -> dict:
+              smooth_wave: bool | None = None, muscle_radius: float | None = None) -> dict:
     """Evolve scheme `name` at one setting and replay its best at finer steps;
-    `fail_on_inversion`, `viscosity` and `smooth_wave` left None keep the scheme's own. With
+    `fail_on_inversion`, `viscosity`, `smooth_wave` and `muscle_radius` left None keep the
+    scheme's own. With
     `ensemble_size`, also `ensemble_1x`, `ensemble_2x`, ...: the distances of that many
     perturbed copies of the best at each setting (`ensemble`)."""
     given = dict(fail_on_inversion=fail_on_inversion, viscosity=viscosity,
-                 smooth_wave=smooth_wave)
+                 smooth_wave=smooth_wave, muscle_radius=muscle_radius)
     sim = dataclasses.replace(SCHEMES[name].Config().sim, substeps=substeps, muscle_force=force,
                               **{k: v for k, v in given.items() if v is not None})
     config = slow_test_config(name, sim)
@@ -112,6 +113,7 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
     robot = robots.best_robot(name, SCHEMES[name].best(state, config), config)
     row = {"scheme": name, "seed": seed, "substeps": substeps, "muscle_force": force,
            "viscosity": sim.viscosity, "smooth_wave": sim.smooth_wave,
+           "muscle_radius": sim.muscle_radius,
            "fail_on_inversion": sim.fail_on_inversion, "wall_s": round(wall, 1),
            "best_gen0": float(history[0]["best"]),
            "best_evolved": max(float(m["best"]) for m in history)}
@@ -159,6 +161,8 @@ def main(argv=None):
     parser.add_argument("--smooth-wave", choices=("on", "off"),
                         help="muscles' square waves with smoothed edges (default: the "
                              "scheme's own; the gait schemes' are smoothed)")
+    parser.add_argument("--muscle-radius", type=float,
+                        help="SimConfig.muscle_radius, m (default: the scheme's own)")
     parser.add_argument("--ensemble", type=int, default=0, metavar="N",
                         help=f"also replay N copies of the best, each vertex moved by "
                              f"{PERTURBATION:g} m, at every setting (chaotic motion)")
@@ -169,7 +173,7 @@ def main(argv=None):
     for substeps, force in args.settings:
         for seed in args.seeds:
             row = calibrate(args.scheme, substeps, force, flag, seed, args.viscosity,
-                            args.ensemble, smooth)
+                            args.ensemble, smooth, args.muscle_radius)
             print(json.dumps(row), flush=True)
             rows.append(row)
     print("| seed | substeps | muscle force | fail_on_inversion | evolution wall s "
