@@ -1,0 +1,66 @@
+"""Random grown bodies under the stiffness cycle at 1x and 4x the developmental substeps.
+
+The fidelity issue's Dynamic goal for "a handful of random grown bodies": each body's distance
+in 800 frames (stiffness cycling 200 frames, 100 % / 80 %) at the developmental default (24
+substeps) and at 96 must agree within 15 % + 2 mm. `bench.fidelity` holds three such bodies
+(key 7); this draws `--bodies` more from another key, rolled out as `bench.fidelity` does
+(float64, coloured as the developmental scheme colours grown bodies, its `SimConfig`), and
+prints one JSON line a body and a summary line.
+
+    python -m bench.grown_dynamic [--bodies 10] [--key 11]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import jax
+import numpy as np
+
+from bench.fidelity import f64, rollout, uncoloured
+from softjax import lsystem, physics
+from softjax.coevo import developmental
+from softjax.mesh import place_on_ground
+
+FACTOR = 4
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--bodies", type=int, default=10)
+    parser.add_argument("--key", type=int, default=11)
+    parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--max-tets", type=int, default=512)
+    args = parser.parse_args(argv)
+    cap = lsystem.Capacity(max_tets=args.max_tets, max_iterations=args.iterations)
+    config = developmental.Config()
+    sim = developmental.body_sim(config)
+    cycle = physics.StiffnessCycle(200.0, 0.8)
+    with jax.enable_x64(False):  # the growth is written for 32-bit indices
+        keys = jax.random.split(jax.random.key(args.key), args.bodies)
+        meshes = [place_on_ground(jax.tree.map(np.asarray, lsystem.grow(
+            lsystem.random_genome(k, 7), args.iterations, cap).mesh)) for k in keys]
+    rows = []
+    for i, mesh in enumerate(meshes):
+        m = developmental.colour_grown(uncoloured(f64(mesh)))
+        row = {"body": i, "tets": int(mesh.num_tets)}
+        for n in (sim.substeps, FACTOR * sim.substeps):
+            r = rollout(m, physics.Material.best_guess(), 800,
+                        dataclasses.replace(sim, substeps=n), cycle=cycle, record_every=100)
+            c = np.asarray(r.centroid)
+            row[f"d_{n}"] = float(np.linalg.norm(c[-1, :2] - c[0, :2]))
+            row[f"failed_{n}"] = bool(r.failed)
+        a, b = row[f"d_{sim.substeps}"], row[f"d_{FACTOR * sim.substeps}"]
+        row["agrees"] = bool(abs(a - b) <= 0.15 * abs(b) + 0.002
+                             and not row[f"failed_{sim.substeps}"])
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    print(json.dumps({"bodies": len(rows), "agree": sum(r["agrees"] for r in rows),
+                      "substeps": [sim.substeps, FACTOR * sim.substeps]}))
+
+
+if __name__ == "__main__":
+    jax.config.update("jax_enable_x64", True)
+    main()
