@@ -8,6 +8,11 @@ substeps) and at 96 must agree within 15 % + 2 mm. `bench.fidelity` holds three 
 prints one JSON line a body and a summary line.
 
     python -m bench.grown_dynamic [--bodies 10] [--key 11]
+    python -m bench.grown_dynamic --only 1 8 --ensemble 4   # chaos or unresolved?
+
+`--ensemble N` also rolls out N copies of each body with every vertex moved by a normal draw
+of 1 um (`PERTURBATION`) at both counts: a chaotic body's distance is then a spread at either
+count, an unresolved one's a shift between them.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from softjax.coevo import developmental
 from softjax.mesh import place_on_ground
 
 FACTOR = 4
+PERTURBATION = 1e-6  # m
 
 
 def main(argv=None) -> None:
@@ -33,6 +39,8 @@ def main(argv=None) -> None:
     parser.add_argument("--key", type=int, default=11)
     parser.add_argument("--iterations", type=int, default=6)
     parser.add_argument("--max-tets", type=int, default=512)
+    parser.add_argument("--only", type=int, nargs="+", help="these bodies of the draw")
+    parser.add_argument("--ensemble", type=int, default=0, metavar="N")
     args = parser.parse_args(argv)
     cap = lsystem.Capacity(max_tets=args.max_tets, max_iterations=args.iterations)
     config = developmental.Config()
@@ -44,14 +52,24 @@ def main(argv=None) -> None:
             lsystem.random_genome(k, 7), args.iterations, cap).mesh)) for k in keys]
     rows = []
     for i, mesh in enumerate(meshes):
+        if args.only is not None and i not in args.only:
+            continue
         m = developmental.colour_grown(uncoloured(f64(mesh)))
         row = {"body": i, "tets": int(mesh.num_tets)}
-        for n in (sim.substeps, FACTOR * sim.substeps):
-            r = rollout(m, physics.Material.best_guess(), 800,
+
+        def distance(body, n):
+            r = rollout(body, physics.Material.best_guess(), 800,
                         dataclasses.replace(sim, substeps=n), cycle=cycle, record_every=100)
             c = np.asarray(r.centroid)
-            row[f"d_{n}"] = float(np.linalg.norm(c[-1, :2] - c[0, :2]))
-            row[f"failed_{n}"] = bool(r.failed)
+            return float(np.linalg.norm(c[-1, :2] - c[0, :2])), bool(r.failed)
+
+        for n in (sim.substeps, FACTOR * sim.substeps):
+            row[f"d_{n}"], row[f"failed_{n}"] = distance(m, n)
+            for k in range(args.ensemble):
+                noise = np.random.default_rng(k).normal(0.0, PERTURBATION, m.vertices.shape)
+                moved = dataclasses.replace(m, vertices=m.vertices + noise * np.asarray(
+                    m.vertex_mask)[:, None])
+                row.setdefault(f"ensemble_{n}", []).append(distance(moved, n)[0])
         a, b = row[f"d_{sim.substeps}"], row[f"d_{FACTOR * sim.substeps}"]
         row["agrees"] = bool(abs(a - b) <= 0.15 * abs(b) + 0.002
                              and not row[f"failed_{sim.substeps}"])
