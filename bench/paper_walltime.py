@@ -33,14 +33,19 @@ PAPER_GENERATIONS = 100
 PAPER_HOURS = {"low": (34, 42), "med": (24, 48)}
 
 
-def run(resolution: str, steps: int, generations: int, seed: int = 0) -> dict:
+def run(resolution: str, steps: int, generations: int, seed: int = 0,
+        substeps: int | None = None) -> dict:
+    import dataclasses
+
     import jax
 
     from softjax import mesh as meshlib
     from softjax.coevo import gait_material
 
+    sim = gait_material.SIM if substeps is None else dataclasses.replace(gait_material.SIM,
+                                                                          substeps=substeps)
     config = gait_material.Config(population=40, generations=generations, steps=steps,
-                                  end_resolution=resolution)
+                                  end_resolution=resolution, sim=sim)
     state = gait_material.init(jax.random.key(seed), config)
     walls = []
     for _ in range(generations):
@@ -52,15 +57,17 @@ def run(resolution: str, steps: int, generations: int, seed: int = 0) -> dict:
     scale = PAPER_STEPS / steps
     hours = per_generation * scale * PAPER_GENERATIONS / 3600
     return {"resolution": resolution, "tets": int(meshlib.caterpillar(resolution).num_tets),
-            "steps": steps, "generations": generations, "first_s": walls[0],
+            "steps": steps, "substeps": sim.substeps, "generations": generations,
+            "first_s": walls[0],
             "generation_s": per_generation, "spread": (min(walls[1:]), max(walls[1:])),
             "hours": hours, "best": float(metrics["best"]), "load": os.getloadavg()[0]}
 
 
 def table(rows) -> str:
-    lines = ["| mesh | tets | steps measured | generations run | first generation s (compile "
-             "included) | generation s (median of the rest) | 100 generations at 8000 steps "
-             "| paper (Table 1) | speed-up |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| mesh | tets | substeps | steps measured | generations run | first generation s "
+             "(compile included) | generation s (median of the rest) "
+             "| 100 generations at 8000 steps | paper (Table 1) | speed-up |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         paper = PAPER_HOURS.get(r["resolution"])
         ratio = f"{paper[0] / r['hours']:.0f}-{paper[1] / r['hours']:.0f}x" if paper else "-"
@@ -68,7 +75,8 @@ def table(rows) -> str:
         lo, hi = r["spread"]
         scaled = "" if r["steps"] == PAPER_STEPS else f" (x {PAPER_STEPS // r['steps']} steps)"
         lines.append(
-            f"| {r['resolution']} | {r['tets']} | {r['steps']} | {r['generations']} "
+            f"| {r['resolution']} | {r['tets']} | {r['substeps']} | {r['steps']} "
+            f"| {r['generations']} "
             f"| {r['first_s']:.1f} | {r['generation_s']:.2f} ({lo:.2f}-{hi:.2f}) "
             f"| {r['hours'] * 60:.1f} min{scaled} | {paper} | {ratio} |")
     return "\n".join(lines)
@@ -79,6 +87,9 @@ def main(argv=None) -> None:
     parser.add_argument("--cases", nargs="+", default=["low:8000", "low:800", "med:800"],
                         help="mesh:steps")
     parser.add_argument("--generations", type=int, default=5)
+    parser.add_argument("--substeps", type=int, nargs="+",
+                        help="run every case at each of these substep counts (default: "
+                             "gait_material.SIM's)")
     parser.add_argument("--output", default="BENCHMARKS.md")
     args = parser.parse_args(argv)
     from softjax.coevo import gait_material
@@ -87,11 +98,13 @@ def main(argv=None) -> None:
     rows = []
     for case in args.cases:
         resolution, steps = case.split(":")
-        rows.append(run(resolution, int(steps), args.generations))
-        print(table(rows).splitlines()[-1], flush=True)
+        for n in args.substeps or [None]:
+            rows.append(run(resolution, int(steps), args.generations, substeps=n))
+            print(table(rows).splitlines()[-1], flush=True)
     load1 = os.getloadavg()
     check = ""
-    low = {r["steps"]: r for r in rows if r["resolution"] == "low"}
+    low = {r["steps"]: r for r in rows if r["resolution"] == "low"
+           and r["substeps"] == rows[0]["substeps"]}
     if PAPER_STEPS in low and len(low) > 1:
         short = min(low)
         ratio = low[PAPER_STEPS]["generation_s"] / low[short]["generation_s"]
@@ -104,8 +117,8 @@ def main(argv=None) -> None:
         f"{load0[2]:.2f} before and {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. "
         "The paper's Gait-Material setting: population 40, 2 x 40 rollouts a generation "
         f"(gaits and materials), gait-material's default `SimConfig` "
-        f"({gait_material.SIM.substeps} substeps a frame of 1/60 s, "
-        "Gauss-Seidel, float32), extrapolated to 100 generations of 8000 steps (module "
+        f"({gait_material.SIM.substeps} substeps a frame of 1/60 s unless the row says "
+        "otherwise, Gauss-Seidel, float32), extrapolated to 100 generations of 8000 steps (module "
         "docstring); the paper's hours are for the same setting on PhysX and a 2.66 GHz "
         f"Core i7.{check}\n\n{table(rows)}\n"
     )
