@@ -9,6 +9,7 @@ prints one JSON line a body and a summary line.
 
     python -m bench.grown_dynamic [--bodies 10] [--key 11]
     python -m bench.grown_dynamic --only 1 8 --ensemble 4   # chaos or unresolved?
+    python -m bench.grown_dynamic --substeps 48              # 48 against 192
 
 `--ensemble N` also rolls out N copies of each body with every vertex moved by a normal draw
 of 1 um (`PERTURBATION`) at both counts: a chaotic body's distance is then a spread at either
@@ -41,10 +42,14 @@ def main(argv=None) -> None:
     parser.add_argument("--max-tets", type=int, default=512)
     parser.add_argument("--only", type=int, nargs="+", help="these bodies of the draw")
     parser.add_argument("--ensemble", type=int, default=0, metavar="N")
+    parser.add_argument("--substeps", type=int,
+                        help="compare this count with 4x it (default: the developmental one)")
     args = parser.parse_args(argv)
     cap = lsystem.Capacity(max_tets=args.max_tets, max_iterations=args.iterations)
     config = developmental.Config()
     sim = developmental.body_sim(config)
+    if args.substeps is not None:
+        sim = dataclasses.replace(sim, substeps=args.substeps)
     cycle = physics.StiffnessCycle(200.0, 0.8)
     with jax.enable_x64(False):  # the growth is written for 32-bit indices
         keys = jax.random.split(jax.random.key(args.key), args.bodies)
