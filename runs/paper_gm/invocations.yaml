@@ -8,3 +8,8 @@
   - run_dir=outputs/paper_gm
   - checkpoint.every=1
   - progress.bar=false
+- time: '2026-12-22T12:44:40'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=outputs/paper_gm
