@@ -58,9 +58,9 @@ def run(resolution: str, steps: int, generations: int, seed: int = 0,
     hours = per_generation * scale * PAPER_GENERATIONS / 3600
     return {"resolution": resolution, "tets": int(meshlib.caterpillar(resolution).num_tets),
             "steps": steps, "substeps": sim.substeps, "generations": generations,
-            "first_s": walls[0],
-            "generation_s": per_generation, "spread": (min(walls[1:]), max(walls[1:])),
-            "hours": hours, "best": float(metrics["best"]), "load": os.getloadavg()[0]}
+            "first_s": walls[0], "generation_s": per_generation,
+            "spread": (min(walls[1:]), max(walls[1:])), "hours": hours,
+            "best": float(metrics["best"]), "load": os.getloadavg()[0]}
 
 
 def table(rows) -> str:

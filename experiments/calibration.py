@@ -99,9 +99,8 @@ def calibrate(name: str, substeps: int, force: float, fail_on_inversion: bool | 
               smooth_wave: bool | None = None, muscle_radius: float | None = None) -> dict:
     """Evolve scheme `name` at one setting and replay its best at finer steps;
     `fail_on_inversion`, `viscosity`, `smooth_wave` and `muscle_radius` left None keep the
-    scheme's own. With
-    `ensemble_size`, also `ensemble_1x`, `ensemble_2x`, ...: the distances of that many
-    perturbed copies of the best at each setting (`ensemble`)."""
+    scheme's own. With `ensemble_size`, also `ensemble_1x`, `ensemble_2x`, ...: the distances
+    of that many perturbed copies of the best at each setting (`ensemble`)."""
     given = dict(fail_on_inversion=fail_on_inversion, viscosity=viscosity,
                  smooth_wave=smooth_wave, muscle_radius=muscle_radius)
     sim = dataclasses.replace(SCHEMES[name].Config().sim, substeps=substeps, muscle_force=force,
