@@ -10,6 +10,7 @@ prints one JSON line a body and a summary line.
     python -m bench.grown_dynamic [--bodies 10] [--key 11]
     python -m bench.grown_dynamic --only 1 8 --ensemble 4   # chaos or unresolved?
     python -m bench.grown_dynamic --substeps 48              # 48 against 192
+    python -m bench.grown_dynamic --viscosity 0.5            # with a material viscosity
 
 `--ensemble N` also rolls out N copies of each body with every vertex moved by a normal draw
 of 1 um (`PERTURBATION`) at both counts: a chaotic body's distance is then a spread at either
@@ -44,12 +45,16 @@ def main(argv=None) -> None:
     parser.add_argument("--ensemble", type=int, default=0, metavar="N")
     parser.add_argument("--substeps", type=int,
                         help="compare this count with 4x it (default: the developmental one)")
+    parser.add_argument("--viscosity", type=float,
+                        help="SimConfig.viscosity, m^2/s (default: the developmental one, 0)")
     args = parser.parse_args(argv)
     cap = lsystem.Capacity(max_tets=args.max_tets, max_iterations=args.iterations)
     config = developmental.Config()
     sim = developmental.body_sim(config)
     if args.substeps is not None:
         sim = dataclasses.replace(sim, substeps=args.substeps)
+    if args.viscosity is not None:
+        sim = dataclasses.replace(sim, viscosity=args.viscosity)
     cycle = physics.StiffnessCycle(200.0, 0.8)
     with jax.enable_x64(False):  # the growth is written for 32-bit indices
         keys = jax.random.split(jax.random.key(args.key), args.bodies)
@@ -81,7 +86,8 @@ def main(argv=None) -> None:
         rows.append(row)
         print(json.dumps(row), flush=True)
     print(json.dumps({"bodies": len(rows), "agree": sum(r["agrees"] for r in rows),
-                      "substeps": [sim.substeps, FACTOR * sim.substeps]}))
+                      "substeps": [sim.substeps, FACTOR * sim.substeps],
+                      "viscosity": sim.viscosity}))
 
 
 if __name__ == "__main__":
