@@ -45,6 +45,16 @@ from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
 from softjax.mesh import colouring
 
+SIM = physics.SimConfig(fail_on_inversion=True, viscosity=1.0)
+"""The developmental scheme's simulator settings: `SimConfig()`'s 24 substeps, a body with a
+tet turned inside out failed (it scores -inf: otherwise evolution finds bodies that rock on an
+inverted tet, a motion finer steps do not reproduce), and a material viscosity of 1 m²/s.
+Without the viscosity an evolved grown body is set rocking by each stiffness step, damped
+only by the solver's own numerical damping, and its distance changes with the step: the best
+bodies of 6 quick runs kept 80 % of it at 4x the substeps in 2 of 6 seeds, with it in 5 of 6,
+and random grown bodies agree with 4x in 6 of 8 against 5 of 8 (docs/physics.md, "Defaults";
+RESULTS.md)."""
+
 ITERATION_SCHEDULES = ("fixed", "linear")
 TRAJECTORIES = ("final", "mean", "max")
 
@@ -76,10 +86,7 @@ class Config:
     diversity: bool = True
     diversity_tolerance: float = 0.1
     diversity_factor: float = 3.0
-    # A grown body with a tet turned inside out has failed (scores -inf): otherwise evolution
-    # finds bodies that rock on an inverted tet, a motion finer steps do not reproduce
-    # (docs/physics.md, "Defaults").
-    sim: physics.SimConfig = physics.SimConfig(fail_on_inversion=True)
+    sim: physics.SimConfig = SIM
 
     def __post_init__(self):
         schemes.check_positive_int("population", self.population, 2)
