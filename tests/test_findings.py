@@ -35,7 +35,8 @@ def _sweep(tmp_path: Path, seeds, *overrides: str, timeout: int) -> Path:
 
 
 # Fig. 14 at the quick scale (RESULTS "Fig. 14"): 3 growth iterations against 2, paired by
-# seed, went further on 5 of 5 seeds (+11.1 mm [5.3, 16.1]); about 4 min a seed on one core.
+# seed, went further on 5 of 5 seeds (+11.1 mm [5.3, 16.1] without the viscosity; +5.4 mm
+# [2.2, 9.3] at the developmental default's 1 m²/s); about 2-4 min a seed on one core.
 ITERATION_SEEDS = (0, 1, 2, 3, 4)
 
 
