@@ -82,14 +82,16 @@ def evolve(seed: int, filter_: str) -> dict:
             "genome": best["genome"], "iterations": best["iterations"],
             "toppled": bool(tilt.max() > TOPPLE_DEGREES), "failed": bool(out.failed),
             "num_tets": int(np.sum(np.asarray(robot.mesh.tet_mask))),
-            "wall_seconds": wall, "substeps": config.sim.substeps}
+            "wall_seconds": wall, "substeps": config.sim.substeps,
+            "viscosity": config.sim.viscosity}
 
 
 def report(rows: list[dict]) -> str:
     from scipy.stats import fisher_exact
 
     lines = ["# Toppling of evolved grown bodies, with and without the low-pass filter", "",
-             f"Developmental, the quick preset, {rows[0]['substeps']} substeps; toppled = tipped"
+             f"Developmental, the quick preset, {rows[0]['substeps']} substeps, viscosity "
+             f"{rows[0].get('viscosity', 0.0):g} m²/s; toppled = tipped"
              f" more than {TOPPLE_DEGREES:g} degrees at some frame of the best body's replay.",
              "", "| filter | seed | max tilt (deg) | max tilt after the first cycle (deg) | "
              "median-filtered distance (cm) | unfiltered distance (cm) | tets |",

@@ -84,7 +84,8 @@ def test_most_grammars_fall_one_iteration_past_their_limit(tmp_path):
 # a run on one core, two runs a seed. These bodies rock chaotically, so a seed's winner
 # changes with anything that changes the sweep order (the grown bodies' colouring did on
 # 2026-12-22: seed 0's unfiltered winner then moved 3.3 cm steadily against the filtered
-# one's 1.9): the findings are asserted on most of 5 seeds, not on every one.
+# one's 1.9): the findings are asserted on most of 5 seeds, not on every one. (At the
+# developmental viscosity of 1 m²/s they held on 5 of 5: RESULTS "Toppling".)
 TOPPLING_SEEDS = (0, 1, 2, 3, 4)
 
 
