@@ -56,7 +56,8 @@ def test_more_growth_iterations_go_further(tmp_path):
 # Fig. 17 at the quick scale (RESULTS "Fig. 17"): evolved at a limit of 3 iterations in 256
 # tets, then grown past it; one iteration past the limit the median normalised fitness was
 # 0.21 over 5 seeds (0.03 / 0.41 / 0.05 on seeds 0-2), and 0.18 after the grown-body colour
-# change (0.03 / 0.18 / 2.03), the common case a sharp fall. Seeds
+# change (0.03 / 0.18 / 2.03), 0.09 at the developmental viscosity of 1 m²/s (0.05 / 0.50 /
+# 0.05), the common case a sharp fall. Seeds
 # 0-2 and one stage past the limit (seeds 1 and 4 reach 1 000+ tets two stages past it).
 TRAJECTORY_SEEDS = (0, 1, 2)
 
