@@ -52,8 +52,8 @@ inverted tet, a motion finer steps do not reproduce), and a material viscosity o
 Without the viscosity an evolved grown body is set rocking by each stiffness step, damped
 only by the solver's own numerical damping, and its distance changes with the step: the best
 bodies of 6 quick runs kept 80 % of it at 4x the substeps in 2 of 6 seeds, with it in 5 of 6,
-and 8 of 11 random grown bodies that move agree with 4x against 5 of 11, at 1.5x the cost
-(docs/physics.md, "Defaults"; BENCHMARKS.md, "Fidelity")."""
+at 1.5x the cost. (Random, unevolved grown bodies gain nothing: 11 of 19 that move agree with
+4x with it, 10 of 19 without; docs/physics.md, "Defaults"; BENCHMARKS.md, "Fidelity".)"""
 
 ITERATION_SCHEDULES = ("fixed", "linear")
 TRAJECTORIES = ("final", "mean", "max")
