@@ -13,3 +13,8 @@
   overrides:
   - resume=true
   - run_dir=outputs/paper_gm
+- time: '2026-12-22T15:36:56'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=outputs/paper_gm
