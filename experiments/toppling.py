@@ -17,7 +17,8 @@ turned over: by more than `FLIP_DEGREES`. A turn about the vertical is not toppl
 from the pose after the first cycle is reported too (a body put down on an edge settles).
 The two filters' counts are compared with
 Fisher's exact test (two-sided). One JSON line per run goes to `OUT/runs.jsonl` (a rerun
-skips what is there); `OUT/toppling.md` is rewritten from all of them.
+skips what is there at the scheme's current substeps and viscosity, `same_setting`);
+`OUT/toppling.md` is rewritten from those rows.
 """
 
 from __future__ import annotations
@@ -56,6 +57,13 @@ def tilt_degrees(start, frames, mask) -> np.ndarray:
     return np.array(out)
 
 
+def same_setting(row: dict) -> bool:
+    """Whether a stored run was made at the developmental scheme's current substeps and
+    viscosity (rows from before the viscosity was recorded ran without one)."""
+    sim = developmental.Config().sim
+    return (row["substeps"], row.get("viscosity", 0.0)) == (sim.substeps, sim.viscosity)
+
+
 def evolve(seed: int, filter_: str) -> dict:
     base = slow_test_config("developmental", developmental.Config().sim)
     config = dataclasses.replace(base, fitness_filter=filter_)
@@ -91,7 +99,7 @@ def report(rows: list[dict]) -> str:
 
     lines = ["# Toppling of evolved grown bodies, with and without the low-pass filter", "",
              f"Developmental, the quick preset, {rows[0]['substeps']} substeps, viscosity "
-             f"{rows[0].get('viscosity', 0.0):g} m²/s; toppled = tipped"
+             f"{rows[0]['viscosity']:g} m²/s; toppled = tipped"
              f" more than {TOPPLE_DEGREES:g} degrees at some frame of the best body's replay.",
              "", "| filter | seed | max tilt (deg) | max tilt after the first cycle (deg) | "
              "median-filtered distance (cm) | unfiltered distance (cm) | tets |",
@@ -122,7 +130,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     store = args.out / "runs.jsonl"
-    done = {(row["filter"], row["seed"]): row for row in outputs.read_rows(store)}
+    done = {(row["filter"], row["seed"]): row for row in outputs.read_rows(store)
+            if same_setting(row)}
     for seed in args.seeds:
         for filter_ in args.filters:
             if (filter_, seed) in done:

@@ -212,6 +212,18 @@ def test_tilt_is_the_tipping_of_the_vertical_not_a_turn_about_it():
                                atol=1e-6)
 
 
+def test_toppling_reuses_only_runs_made_at_the_current_setting():
+    # a store from before the developmental viscosity must not be reported as today's runs
+    from experiments import toppling
+    from softjax.coevo import developmental
+
+    sim = developmental.Config().sim
+    assert toppling.same_setting({"substeps": sim.substeps, "viscosity": sim.viscosity})
+    assert not toppling.same_setting({"substeps": sim.substeps})  # recorded without one
+    assert not toppling.same_setting({"substeps": 2 * sim.substeps,
+                                      "viscosity": sim.viscosity})
+
+
 def test_material_transitions_pair_fitness_jumps_with_material_changes():
     m = lambda v: {"best_material.friction": v}
     rows = [{"resolution": "low", "best": 1.0, **m(0.5)},
