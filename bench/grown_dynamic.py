@@ -46,7 +46,7 @@ def main(argv=None) -> None:
     parser.add_argument("--substeps", type=int,
                         help="compare this count with 4x it (default: the developmental one)")
     parser.add_argument("--viscosity", type=float,
-                        help="SimConfig.viscosity, m^2/s (default: the developmental one, 0)")
+                        help="SimConfig.viscosity, m^2/s (default: the developmental one)")
     args = parser.parse_args(argv)
     cap = lsystem.Capacity(max_tets=args.max_tets, max_iterations=args.iterations)
     config = developmental.Config()
