@@ -17,8 +17,8 @@ turned over: by more than `FLIP_DEGREES`. A turn about the vertical is not toppl
 from the pose after the first cycle is reported too (a body put down on an edge settles).
 The two filters' counts are compared with
 Fisher's exact test (two-sided). One JSON line per run goes to `OUT/runs.jsonl` (a rerun
-skips what is there at the scheme's current substeps and viscosity, `same_setting`);
-`OUT/toppling.md` is rewritten from those rows.
+skips what is there, and refuses a store made at other substeps or viscosity than the
+scheme's, `same_setting`); `OUT/toppling.md` is rewritten from all of them.
 """
 
 from __future__ import annotations
@@ -130,8 +130,13 @@ def main(argv=None):
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     store = args.out / "runs.jsonl"
-    done = {(row["filter"], row["seed"]): row for row in outputs.read_rows(store)
-            if same_setting(row)}
+    done = {(row["filter"], row["seed"]): row for row in outputs.read_rows(store)}
+    other = sorted(key for key, row in done.items() if not same_setting(row))
+    if other:  # as experiments.symmetry refuses a store made at other settings
+        sim = developmental.Config().sim
+        raise SystemExit(f"{store} holds runs {other} made at other settings than the "
+                         f"developmental scheme's own ({sim.substeps} substeps, viscosity "
+                         f"{sim.viscosity:g}): give another --out")
     for seed in args.seeds:
         for filter_ in args.filters:
             if (filter_, seed) in done:

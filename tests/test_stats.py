@@ -212,9 +212,9 @@ def test_tilt_is_the_tipping_of_the_vertical_not_a_turn_about_it():
                                atol=1e-6)
 
 
-def test_toppling_reuses_only_runs_made_at_the_current_setting():
+def test_toppling_refuses_a_store_made_at_another_setting(tmp_path):
     # a store from before the developmental viscosity must not be reported as today's runs
-    from experiments import toppling
+    from experiments import outputs, toppling
     from softjax.coevo import developmental
 
     sim = developmental.Config().sim
@@ -222,6 +222,10 @@ def test_toppling_reuses_only_runs_made_at_the_current_setting():
     assert not toppling.same_setting({"substeps": sim.substeps})  # recorded without one
     assert not toppling.same_setting({"substeps": 2 * sim.substeps,
                                       "viscosity": sim.viscosity})
+    outputs.append_row(tmp_path / "runs.jsonl", {"filter": "median", "seed": 0,
+                                                 "substeps": sim.substeps})
+    with pytest.raises(SystemExit, match="other settings.*give another --out"):
+        toppling.main(["--seeds", "0", "--out", str(tmp_path)])
 
 
 def test_material_transitions_pair_fitness_jumps_with_material_changes():
