@@ -28,6 +28,12 @@ in the time step.
 (mean ± sd), the bodies' size and overflow; and every pair of counts, paired by seed.
 `python -m experiments.stats dev_trajectory DIR` gathers a Fig. 17 sweep: each grammar's
 normalised fitness per stage, and how many stay ahead of or fall behind the limit.
+`python -m experiments.stats run RUN_DIR [--replay K]` reads one run folder (a long,
+paper-scale run; it may still be going): the best fitness at milestone generations, the
+compute time, the switches, Fig. 10's fitness jumps against material changes, and with
+`--replay K` the last generation's best replayed alone at 1x and K x the substeps
+(`RUN_DIR/run_stats.md`, and the best's material per generation over the fitness in
+`RUN_DIR/run_stats.png`).
 
 Choices: the bootstrap resamples seeds (the independent unit), 10 000 times, percentile
 intervals; the sign-flip test is exact (all 2^n sign patterns) for n <= 16 seeds. With 5 seeds
@@ -219,9 +225,10 @@ KEEP = 0.8  # a replay at K x the substeps "keeps" its distance if it moves this
 REPLAYS = "resolution_scaling_replays.jsonl"
 
 
-def replay_best(run: Path, factor: int) -> tuple[float, float]:
-    """The best robot of the finished sub-run `run`, replayed alone at its own substeps and at
-    `factor` times them: `(fitness at 1x, fitness at factor x)`, m."""
+def replay_best(run: Path, factor: int, best: dict | None = None) -> tuple[float, float]:
+    """The best robot of the finished sub-run `run` (or `best`, a row of its
+    `generations.jsonl`), replayed alone at its own substeps and at `factor` times them:
+    `(fitness at 1x, fitness at factor x)`, m."""
     import dataclasses
 
     from omegaconf import OmegaConf
@@ -230,7 +237,8 @@ def replay_best(run: Path, factor: int) -> tuple[float, float]:
     from experiments import robots
 
     entry, library = app_config.library_config(OmegaConf.load(run / "config.yaml"))
-    best = json.loads((run / "best" / "best.json").read_text())
+    if best is None:
+        best = json.loads((run / "best" / "best.json").read_text())
     robot = robots.best_robot(entry.name, best, library)
     finer = robot._replace(sim=dataclasses.replace(robot.sim,
                                                    substeps=factor * robot.sim.substeps))
@@ -526,7 +534,87 @@ def plot_dev_trajectory(data: dict, path) -> None:
 
 
 # experiment: (collect the sweep, its report, its plot)
+# -------------------------------------------------------------------- one long run
+MILESTONES = (1, 10, 25, 50, 75, 100)  # generations whose best `run_report` lists
+
+
+def single_run(run_dir) -> dict:
+    """One run folder (a paper-scale run, finished or still going): `{"run", "config",
+    "rows", "complete", "ratios", "transitions", "sources", "seeds"}`, the rows those of
+    `metrics.jsonl`.
+
+    Raises:
+        FileNotFoundError: `run_dir` has no `config.yaml` or no `metrics.jsonl`.
+    """
+    run_dir = Path(run_dir)
+    for name in ("config.yaml", "metrics.jsonl"):
+        if not (run_dir / name).is_file():
+            raise FileNotFoundError(f"{run_dir} has no {name}: not a run folder "
+                                    f"(`python -m experiments.main run_dir=...`)")
+    config = yaml.safe_load((run_dir / "config.yaml").read_text())
+    rows = outputs.read_rows(run_dir / "metrics.jsonl")
+    return {"run": run_dir, "config": config, "rows": rows,
+            "complete": _summary(run_dir) is not None,
+            "ratios": switch_ratios(rows), "transitions": material_transitions(rows),
+            "sources": jump_sources(rows), "seeds": [config.get("seed")] if rows else []}
+
+
+def add_run_replay(data: dict, factor: int, replay=replay_best) -> dict:
+    """`data` (from `single_run`) with `"replay": (1x, factor x)` of its last generation's
+    best (the last row of `generations.jsonl`) and `"replay_factor"`."""
+    if not isinstance(factor, int) or factor < 2:
+        raise ValueError(f"the replay factor must be an int >= 2, got {factor!r}")
+    best = outputs.read_rows(data["run"] / "generations.jsonl")[-1]
+    return {**data, "replay": replay(data["run"], factor, best), "replay_factor": factor,
+            "replay_generation": best["generation"]}
+
+
+def run_report(data: dict) -> str:
+    config, rows = data["config"], data["rows"]
+    scheme, sim = config["scheme"], config["sim"]
+    done, planned = rows[-1]["generation"], scheme["generations"]
+    best = {int(r["generation"]): r["best"] for r in rows}
+    state = "complete" if data["complete"] else f"running: {done} of {planned} generations"
+    lines = [f"# {scheme['name']}, one run ({state})", "",
+             f"`{data['run']}`: preset {config['preset']['name']}, mesh "
+             f"{config['mesh']['resolution']}, seed {config['seed']}; population "
+             f"{scheme['population']}, {planned} generations, {scheme['steps']} steps, "
+             f"{sim['substeps']} substeps.", "",
+             "| generation | " + " | ".join(str(g) for g in MILESTONES if g in best) + " |",
+             "|---|" + "---:|" * sum(g in best for g in MILESTONES),
+             "| best fitness (mm) | " + " | ".join(_mm(best[g]) for g in MILESTONES
+                                                 if g in best) + " |", ""]
+    wall = np.array([r.get("wall_seconds") or 0.0 for r in rows])
+    lines.append(f"Time: median {np.median(wall) / 60:.1f} min a generation, so "
+                 f"{len(rows) * np.median(wall) / 3600:.1f} h for its {len(rows)} generations "
+                 f"(the rows' sum, {wall.sum() / 3600:.1f} h, also counts the compilation "
+                 f"after each resume and any time the process was paused); the last "
+                 f"generation's best {_mm(rows[-1]['best'])} mm.")
+    if data.get("replay"):
+        one, fine = data["replay"]
+        k = data["replay_factor"]
+        lines.append(f"Generation {data['replay_generation']}'s best replayed alone: "
+                     f"{_mm(one)} mm at 1x, {_mm(fine)} mm at {k}x the substeps "
+                     f"({100 * fine / one:.0f} %).")
+    if data["ratios"]:
+        ratios = np.array(data["ratios"])
+        lines.append(f"Switches: {ratios.size}, {int(np.sum(ratios < 1))} lowered the best "
+                     f"(new / old: {', '.join(f'{r:.2f}' for r in ratios)}).")
+    lines += material_report(data["transitions"])
+    if data["sources"]:
+        k = data["sources"].count("material")
+        lines.append(f"Of the {len(data['sources'])} jumps, {k} were the material "
+                     f"population's best, {len(data['sources']) - k} the gait population's.")
+    return "\n".join(lines) + "\n"
+
+
+def plot_run(data: dict, path) -> None:
+    """Fig. 10 for the run: the best's material per generation over the fitness."""
+    outputs.plot_materials(data["rows"], path)
+
+
 EXPERIMENTS = {
+    "run": (single_run, run_report, plot_run),
     "resolution_scaling": (resolution_scaling, resolution_scaling_report,
                            plot_resolution_scaling),
     "dev_iterations": (dev_iterations, dev_iterations_report, plot_dev_iterations),
@@ -540,15 +628,17 @@ def main(argv=None):
     parser.add_argument("sweep_dir", type=Path)
     parser.add_argument("--replay", type=int, metavar="K", default=None,
                         help="resolution_scaling: also replay every sub-run's best alone at 1x "
-                             "and K x its substeps (resumable)")
+                             "and K x its substeps (resumable); run: the last generation's best")
     args = parser.parse_args(argv)
-    if args.replay is not None and args.experiment != "resolution_scaling":
-        parser.error(f"--replay is for resolution_scaling, not {args.experiment}")
+    if args.replay is not None and args.experiment not in ("resolution_scaling", "run"):
+        parser.error(f"--replay is for resolution_scaling and run, not {args.experiment}")
     collect, report_of, plot = EXPERIMENTS[args.experiment]
     data = collect(args.sweep_dir)
     if not data["seeds"]:
         raise SystemExit(f"{args.sweep_dir}: no seed has every sub-run complete yet")
-    if args.replay is not None:
+    if args.replay is not None and args.experiment == "run":
+        data = add_run_replay(data, args.replay)
+    elif args.replay is not None:
         data = add_replays(data, args.sweep_dir, args.replay)
     report = report_of(data)
     outputs.write_text(args.sweep_dir / f"{args.experiment}_stats.md", report)

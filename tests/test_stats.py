@@ -120,6 +120,60 @@ def test_a_seed_with_an_unfinished_sub_run_is_left_out_of_every_cell(tmp_path):
     assert data["fitness"][("med", 0)] == [1.0, 3.0]  # still paired with med_1's seeds
 
 
+def _long_run(tmp_path, bests, materials):
+    """A run folder as `python -m experiments.main run_dir=...` leaves it mid-run: config,
+    one metrics row a generation (best, both populations' bests, the best's friction) and
+    generations.jsonl."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text(yaml.safe_dump(
+        {"seed": 3, "preset": {"name": "paper"}, "mesh": {"resolution": "low"},
+         "scheme": {"name": "gait_material", "population": 40, "generations": 100,
+                    "steps": 8000}, "sim": {"substeps": 32}}))
+    pairs = enumerate(zip(bests, materials, strict=True))
+    rows = [{"generation": g + 1, "best": b, "gait_best": b, "material_best": b / 2,
+             "resolution": "low", "stage": 0, "wall_seconds": 60.0 * (1 + g % 2),
+             "best_material.friction": m} for g, (b, m) in pairs]
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (run / "generations.jsonl").write_text("".join(
+        json.dumps({"generation": r["generation"], "fitness": r["best"]}) + "\n"
+        for r in rows))
+    return run
+
+
+def test_one_long_run_reports_milestones_time_jumps_and_its_replay(tmp_path):
+    # 12 generations; jumps (>= 10 %) at 2, 5 and 11, the material changing at 5 and 11 only
+    bests = [1, 2, 2, 2, 3, 3, 3, 3, 3, 3, 4, 4]
+    friction = [0.5, 0.5, 0.5, 0.5, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.1, 0.1]
+    run = _long_run(tmp_path, [1e-3 * b for b in bests], friction)
+    data = stats.single_run(run)
+    assert data["seeds"] == [3] and not data["complete"] and data["ratios"] == []
+    # 11 steps: 3 jumps, 2 with a new material; of the 8 others none changed it
+    assert sorted(data["transitions"]) == [(False, False)] * 8 + [(True, False)] + \
+        [(True, True)] * 2
+    assert data["sources"] == ["gait"] * 3  # material_best is half of gait_best
+    calls = []
+
+    def replay(path, factor, best):
+        calls.append((path, factor, best["generation"]))
+        return best["fitness"], 0.9 * best["fitness"]
+
+    report = stats.run_report(stats.add_run_replay(data, 4, replay=replay))
+    assert calls == [(run, 4, 12)]  # the last generation's best, at the factor asked
+    assert "running: 12 of 100 generations" in report
+    assert "| best fitness (mm) | 1.00 | 3.00 |" in report  # generations 1 and 10 only
+    assert "median 1.5 min a generation, so 0.3 h for its 12 generations" in report
+    assert "4.00 mm at 1x, 3.60 mm at 4x the substeps (90 %)" in report
+    assert "3 raised the best fitness" in report and "in 2 of them (67 %)" in report
+    with pytest.raises(ValueError, match="replay factor"):
+        stats.add_run_replay(data, 1, replay=replay)
+    with pytest.raises(FileNotFoundError, match="no config.yaml"):
+        stats.single_run(tmp_path)
+    (run / "metrics.jsonl").unlink()
+    with pytest.raises(FileNotFoundError, match="no metrics.jsonl"):
+        stats.single_run(run)
+
+
 def test_a_fig14_sweep_pairs_iteration_counts_by_seed(tmp_path):
     fitness = {2: [0.001, 0.002, 0.001], 4: [0.010, 0.001, 0.020]}  # seed 1 gets worse
     for seed in range(3):
