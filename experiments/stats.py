@@ -31,9 +31,10 @@ normalised fitness per stage, and how many stay ahead of or fall behind the limi
 `python -m experiments.stats run RUN_DIR [--replay K]` reads one run folder (a long,
 paper-scale run; it may still be going): the best fitness at milestone generations, the
 compute time, the switches, Fig. 10's fitness jumps against material changes, and with
-`--replay K` the last generation's best replayed alone at 1x and K x the substeps
-(`RUN_DIR/run_stats.md`, and the best's material per generation over the fitness in
-`RUN_DIR/run_stats.png`).
+`--replay K` the last generation's best replayed alone at 1x and K x the substeps; with
+`--trajectory`, how far that best is from its start along its horizon, against the same body
+with its muscles off (`RUN_DIR/run_stats.md`; the best's material per generation over the
+fitness in `RUN_DIR/run_stats.png`, the trajectory in `RUN_DIR/run_stats_trajectory.png`).
 
 Choices: the bootstrap resamples seeds (the independent unit), 10 000 times, percentile
 intervals; the sign-flip test is exact (all 2^n sign patterns) for n <= 16 seeds. With 5 seeds
@@ -569,6 +570,73 @@ def add_run_replay(data: dict, factor: int, replay=replay_best) -> dict:
             "replay_generation": best["generation"]}
 
 
+def best_trajectory(run: Path, best: dict) -> dict:
+    """The robot `best` (a row of `run`'s `generations.jsonl`) rolled out over its horizon
+    twice, as it is and with its muscles' force set to 0 (what the body does by settling
+    alone): `{"distance": f[steps + 1], "still": f[steps + 1], "dt": s}`, the horizontal
+    distance of the centroid from its start after each step, m."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from experiments import config as app_config
+    from experiments import robots
+
+    entry, library = app_config.library_config(OmegaConf.load(run / "config.yaml"))
+    robot = robots.best_robot(entry.name, best, library)
+
+    def distance(r):
+        c = np.asarray(robots.rollout(r)[0].centroid, float)
+        return np.linalg.norm(c[:, :2] - c[0, :2], axis=1)
+
+    still = robot._replace(sim=dataclasses.replace(robot.sim, muscle_force=0.0))
+    return {"distance": distance(robot), "still": distance(still), "dt": robot.sim.dt}
+
+
+TRAJECTORY_STEPS = (60, 240, 1000, 2000, 4000, 8000)  # steps at which `run_report` says how far
+
+
+def add_run_trajectory(data: dict, trajectory=best_trajectory) -> dict:
+    """`data` (from `single_run`) with `"trajectory"` (`best_trajectory`) of its last
+    generation's best: does it move steadily, or is its distance a transient?"""
+    best = outputs.read_rows(data["run"] / "generations.jsonl")[-1]
+    return {**data, "trajectory": trajectory(data["run"], best),
+            "trajectory_generation": best["generation"]}
+
+
+def trajectory_report(t: dict, generation) -> list[str]:
+    d, still, dt = np.asarray(t["distance"]), np.asarray(t["still"]), t["dt"]
+    steps = [k for k in TRAJECTORY_STEPS if k < d.size] + [d.size - 1]
+    half = d.size // 2
+    speed = (d[-1] - d[half]) / ((d.size - 1 - half) * dt)
+    return ["", f"Generation {generation}'s best along its horizon: "
+                + ", ".join(f"{_mm(d[k])} mm at step {k}" for k in dict.fromkeys(steps))
+                + f"; over the second half it gains {_mm(d[-1] - d[half])} mm "
+                  f"({1000 * speed:.4f} mm/s; the distance's sd there {_mm(d[half:].std())} mm)"
+                  f", and its farthest is {_mm(d.max())} mm at step {int(d.argmax())}. "
+                  f"With its muscles' force at 0 the body settles {_mm(still[-1])} mm."]
+
+
+def plot_run_trajectory(data: dict, path) -> None:
+    """The last best's distance from its start over time, and the body's without muscles."""
+    import matplotlib.pyplot as plt
+
+    t = data["trajectory"]
+    seconds = np.arange(len(t["distance"])) * t["dt"]
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    ax.plot(seconds, 1000 * np.asarray(t["distance"]), lw=0.8, label="the evolved robot")
+    ax.plot(seconds, 1000 * np.asarray(t["still"]), lw=0.8, color="0.5",
+            label="the same body, muscles off")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("distance from the start (mm)")
+    ax.set_title(f"Generation {data['trajectory_generation']}'s best over its horizon")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def run_report(data: dict) -> str:
     config, rows = data["config"], data["rows"]
     scheme, sim = config["scheme"], config["sim"]
@@ -605,12 +673,18 @@ def run_report(data: dict) -> str:
         k = data["sources"].count("material")
         lines.append(f"Of the {len(data['sources'])} jumps, {k} were the material "
                      f"population's best, {len(data['sources']) - k} the gait population's.")
+    if data.get("trajectory"):
+        lines += trajectory_report(data["trajectory"], data["trajectory_generation"])
     return "\n".join(lines) + "\n"
 
 
 def plot_run(data: dict, path) -> None:
-    """Fig. 10 for the run: the best's material per generation over the fitness."""
+    """Fig. 10 for the run: the best's material per generation over the fitness (and with a
+    trajectory, `plot_run_trajectory` beside it, `*_trajectory.png`)."""
     outputs.plot_materials(data["rows"], path)
+    if data.get("trajectory"):
+        path = Path(path)
+        plot_run_trajectory(data, path.with_name(f"{path.stem}_trajectory{path.suffix}"))
 
 
 EXPERIMENTS = {
@@ -629,7 +703,12 @@ def main(argv=None):
     parser.add_argument("--replay", type=int, metavar="K", default=None,
                         help="resolution_scaling: also replay every sub-run's best alone at 1x "
                              "and K x its substeps (resumable); run: the last generation's best")
+    parser.add_argument("--trajectory", action="store_true",
+                        help="run: also roll the last generation's best out over its horizon, "
+                             "with and without its muscles, and plot its distance over time")
     args = parser.parse_args(argv)
+    if args.trajectory and args.experiment != "run":
+        parser.error(f"--trajectory is for run, not {args.experiment}")
     if args.replay is not None and args.experiment not in ("resolution_scaling", "run"):
         parser.error(f"--replay is for resolution_scaling and run, not {args.experiment}")
     collect, report_of, plot = EXPERIMENTS[args.experiment]
@@ -640,6 +719,8 @@ def main(argv=None):
         data = add_run_replay(data, args.replay)
     elif args.replay is not None:
         data = add_replays(data, args.sweep_dir, args.replay)
+    if args.trajectory:
+        data = add_run_trajectory(data)
     report = report_of(data)
     outputs.write_text(args.sweep_dir / f"{args.experiment}_stats.md", report)
     plot(data, args.sweep_dir / f"{args.experiment}_stats.png")
