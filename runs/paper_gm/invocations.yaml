@@ -18,3 +18,8 @@
   overrides:
   - resume=true
   - run_dir=outputs/paper_gm
+- time: '2026-12-23T14:49:17'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=outputs/paper_gm
