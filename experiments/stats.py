@@ -226,12 +226,14 @@ KEEP = 0.8  # a replay at K x the substeps "keeps" its distance if it moves this
 REPLAYS = "resolution_scaling_replays.jsonl"
 
 
-def replay_best(run: Path, factor: int, best: dict | None = None) -> tuple[float, float]:
-    """The best robot of the finished sub-run `run` (or `best`, a row of its
-    `generations.jsonl`), replayed alone at its own substeps and at `factor` times them:
-    `(fitness at 1x, fitness at factor x)`, m."""
-    import dataclasses
+def _check_factor(factor) -> None:
+    if not (isinstance(factor, int) and factor >= 2):
+        raise ValueError(f"the replay factor must be an int >= 2, got {factor!r}")
 
+
+def _run_robot(run: Path, best: dict | None):
+    """The robot of `best` (a row of `run`'s `generations.jsonl`; None: the finished run's
+    `best/best.json`) at `run`'s own config."""
     from omegaconf import OmegaConf
 
     from experiments import config as app_config
@@ -240,7 +242,18 @@ def replay_best(run: Path, factor: int, best: dict | None = None) -> tuple[float
     entry, library = app_config.library_config(OmegaConf.load(run / "config.yaml"))
     if best is None:
         best = json.loads((run / "best" / "best.json").read_text())
-    robot = robots.best_robot(entry.name, best, library)
+    return robots.best_robot(entry.name, best, library)
+
+
+def replay_best(run: Path, factor: int, best: dict | None = None) -> tuple[float, float]:
+    """The best robot of the finished sub-run `run` (or `best`, a row of its
+    `generations.jsonl`), replayed alone at its own substeps and at `factor` times them:
+    `(fitness at 1x, fitness at factor x)`, m."""
+    import dataclasses
+
+    from experiments import robots
+
+    robot = _run_robot(run, best)
     finer = robot._replace(sim=dataclasses.replace(robot.sim,
                                                    substeps=factor * robot.sim.substeps))
     return float(robots.rollout(robot)[1]), float(robots.rollout(finer)[1])
@@ -251,8 +264,7 @@ def add_replays(data: dict, sweep_dir, factor: int, replay=replay_best) -> dict:
     and `"replay_factor"`. Rows are kept in `sweep_dir/REPLAYS` as they are made (keyed by the
     sub-run's folder and the factor), so an interrupted replay resumes; `replay(run, factor)`
     makes one (`replay_best`)."""
-    if not (isinstance(factor, int) and factor >= 2):
-        raise ValueError(f"the replay factor must be an int >= 2, got {factor!r}")
+    _check_factor(factor)
     store = Path(sweep_dir) / REPLAYS
     done = {(r["run"], r["factor"]): r for r in outputs.read_rows(store)}
     out = {}
@@ -534,27 +546,30 @@ def plot_dev_trajectory(data: dict, path) -> None:
     plt.close(fig)
 
 
-# experiment: (collect the sweep, its report, its plot)
 # -------------------------------------------------------------------- one long run
 MILESTONES = (1, 10, 25, 50, 75, 100)  # generations whose best `run_report` lists
 
 
 def single_run(run_dir) -> dict:
     """One run folder (a paper-scale run, finished or still going): `{"run", "config",
-    "rows", "complete", "ratios", "transitions", "sources", "seeds"}`, the rows those of
-    `metrics.jsonl`.
+    "rows", "last_best", "complete", "ratios", "transitions", "sources", "seeds"}`, the rows
+    those of `metrics.jsonl`, `last_best` the last row of `generations.jsonl` (the last
+    generation's best, which the replay and the trajectory roll out).
 
     Raises:
-        FileNotFoundError: `run_dir` has no `config.yaml` or no `metrics.jsonl`.
+        FileNotFoundError: `run_dir` has no `config.yaml`, `metrics.jsonl` or
+            `generations.jsonl`.
     """
     run_dir = Path(run_dir)
-    for name in ("config.yaml", "metrics.jsonl"):
+    for name in ("config.yaml", "metrics.jsonl", "generations.jsonl"):
         if not (run_dir / name).is_file():
             raise FileNotFoundError(f"{run_dir} has no {name}: not a run folder "
                                     f"(`python -m experiments.main run_dir=...`)")
     config = yaml.safe_load((run_dir / "config.yaml").read_text())
     rows = outputs.read_rows(run_dir / "metrics.jsonl")
+    generations = outputs.read_rows(run_dir / "generations.jsonl")
     return {"run": run_dir, "config": config, "rows": rows,
+            "last_best": generations[-1] if generations else None,
             "complete": _summary(run_dir) is not None,
             "ratios": switch_ratios(rows), "transitions": material_transitions(rows),
             "sources": jump_sources(rows), "seeds": [config.get("seed")] if rows else []}
@@ -563,9 +578,8 @@ def single_run(run_dir) -> dict:
 def add_run_replay(data: dict, factor: int, replay=replay_best) -> dict:
     """`data` (from `single_run`) with `"replay": (1x, factor x)` of its last generation's
     best (the last row of `generations.jsonl`) and `"replay_factor"`."""
-    if not isinstance(factor, int) or factor < 2:
-        raise ValueError(f"the replay factor must be an int >= 2, got {factor!r}")
-    best = outputs.read_rows(data["run"] / "generations.jsonl")[-1]
+    _check_factor(factor)
+    best = data["last_best"]
     return {**data, "replay": replay(data["run"], factor, best), "replay_factor": factor,
             "replay_generation": best["generation"]}
 
@@ -577,13 +591,9 @@ def best_trajectory(run: Path, best: dict) -> dict:
     distance of the centroid from its start after each step, m."""
     import dataclasses
 
-    from omegaconf import OmegaConf
-
-    from experiments import config as app_config
     from experiments import robots
 
-    entry, library = app_config.library_config(OmegaConf.load(run / "config.yaml"))
-    robot = robots.best_robot(entry.name, best, library)
+    robot = _run_robot(run, best)
 
     def distance(r):
         c = np.asarray(robots.rollout(r)[0].centroid, float)
@@ -599,7 +609,7 @@ TRAJECTORY_STEPS = (60, 240, 1000, 2000, 4000, 8000)  # steps at which `run_repo
 def add_run_trajectory(data: dict, trajectory=best_trajectory) -> dict:
     """`data` (from `single_run`) with `"trajectory"` (`best_trajectory`) of its last
     generation's best: does it move steadily, or is its distance a transient?"""
-    best = outputs.read_rows(data["run"] / "generations.jsonl")[-1]
+    best = data["last_best"]
     return {**data, "trajectory": trajectory(data["run"], best),
             "trajectory_generation": best["generation"]}
 
@@ -687,6 +697,7 @@ def plot_run(data: dict, path) -> None:
         plot_run_trajectory(data, path.with_name(f"{path.stem}_trajectory{path.suffix}"))
 
 
+# experiment: (collect the sweep, its report, its plot)
 EXPERIMENTS = {
     "run": (single_run, run_report, plot_run),
     "resolution_scaling": (resolution_scaling, resolution_scaling_report,
