@@ -11,7 +11,8 @@ frame. One module per stage, in the style of MJX's `_src`:
 * `constraints`: the neo-Hookean tet constraints and their 2 x 2 XPBD step;
 * `solver`: `step`, and the Gauss-Seidel passes (Jacobi for rows a colouring missed);
 * `contact`: the ground with Coulomb friction, and hanging-node ties;
-* `actuation`: muscles' square waves and the stiffness cycle;
+* `actuation`: muscles' square waves (contractile or force muscles) and the stiffness cycle;
+* `presets`: the measured settings `GAIT` and `GROWN`;
 * `layout`: `init`, and `simulate`, `simulate_population`, `simulate_bodies` (with
   `pack_bodies`: different bodies at the cost of their real tets).
 * `bodies`: per-body sums over a disjoint mesh, in equal blocks or packed.
@@ -19,6 +20,7 @@ frame. One module per stage, in the style of MJX's `_src`:
 The physics and its parameter mapping are written down in `docs/physics.md`.
 """
 
+from softjax.physics import presets
 from softjax.physics.actuation import smooth_square_wave, square_wave
 from softjax.physics.layout import (
     BATCH_STATE_BYTES,
@@ -37,6 +39,7 @@ from softjax.physics.material import moduli, young_modulus
 from softjax.physics.solver import step
 from softjax.physics.types import (
     MATERIAL_BOUNDS,
+    MUSCLE_MODELS,
     SOLVERS,
     Material,
     Model,
@@ -48,9 +51,9 @@ from softjax.physics.types import (
 )
 
 __all__ = [
-    "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "SOLVERS", "Material", "Model", "Muscles",
+    "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "MUSCLE_MODELS", "SOLVERS", "Material", "Model", "Muscles",
     "Rollout", "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union",
-    "init", "moduli", "pack_bodies", "packed_size", "population_batch", "simulate",
+    "init", "moduli", "pack_bodies", "packed_size", "population_batch", "presets", "simulate",
     "simulate_bodies", "simulate_population", "smooth_square_wave", "square_wave", "step",
     "volume", "young_modulus",
 ]

@@ -86,3 +86,65 @@ def _patch_accelerations(model: Model, x, on):
     f = (model.config.muscle_force * on)[..., None] * u  # [M, P, 3], on end 0 towards end 1
     force = jnp.einsum("mvp,mpi->vip", w[:, 0] - w[:, 1], f)
     return force * model.inv_mass[:, None, None]
+
+
+def segment_distance(points, a, b):
+    """Distance of `points` `[N, 3]` from the segments `a -> b` `[M, 3, P]`, `[M, N, P]`."""
+    ab = b - a  # [M, 3, P]
+    ap = points[None, :, :, None] - a[:, None]  # [M, N, 3, P]
+    s = jnp.sum(ap * ab[:, None], 2) / jnp.maximum(jnp.sum(ab * ab, 1), 1e-30)[:, None]
+    closest = ap - jnp.clip(s, 0.0, 1.0)[:, :, None] * ab[:, None]
+    return jnp.sqrt(jnp.sum(closest * closest, 2))
+
+
+def muscle_fibres(rest, tets, tet_mask, pairs, radius):
+    """Where each contractile muscle acts: its unit rest direction `[M, 3, P]` (from its first
+    attachment vertex to its second) and its weight over the tets `[M, T, P]`, by the distance
+    `d` of each tet's rest centroid from the muscle's rest segment: 1 for `d <= radius / 2`,
+    then a smoothstep down to 0 at `d = radius` (0 for padded tets), divided by the tet's sum
+    over the muscles where that exceeds 1: overlapping muscles share a tet, so that no tet is
+    contracted by more than `contraction` (`active_metric`). `rest` `[V, 3]`, `pairs`
+    `i32[M, 2, P]`."""
+    a = jnp.moveaxis(rest[pairs[:, 0]], -1, 1)  # [M, 3, P]
+    b = jnp.moveaxis(rest[pairs[:, 1]], -1, 1)
+    d = b - a
+    direction = d / jnp.maximum(jnp.linalg.norm(d, axis=1, keepdims=True), 1e-30)
+    centres = jnp.mean(rest[tets], 1)  # [T, 3]
+    q = jnp.clip(2.0 * segment_distance(centres, a, b) / radius - 1.0, 0.0, 1.0)
+    weight = (1.0 - q * q * (3.0 - 2.0 * q)) * tet_mask[None, :, None]
+    weight = weight / jnp.maximum(jnp.sum(weight, 0, keepdims=True), 1.0)
+    return direction, weight.astype(rest.dtype)
+
+
+def active_metric(model: Model, t):
+    """The tets' rest metric under the contractile muscles at step `t` (`config.muscle_model`
+    "contract"), `f[T, 3, 3, P]`, and `tr C_a^-1 - 3` `f[T, P]`.
+
+    A firing muscle of activation `on` shortens the tissue around it by the factor
+    `alpha = 1 - contraction * on * w` along its rest direction `m` (`w` its weight over the
+    tets, `muscle_fibres`) and widens it by `alpha^(-1/2)` across, keeping the volume: an
+    active strain `F_a`, and the elastic part `F_e = F F_a^-1` carries the energy. The tets'
+    constraints then see the metric `Q_a = D_m^-1 C_a^-1 D_m^-T` in place of `D_m^-1 D_m^-T`.
+    Several muscles on one tet combine as `C_a^-1 = (I + N) / det(I + N)^(1/3)`,
+    `N = sum e m m^T` with `e = alpha^-3 - 1`: exact for one muscle, symmetric in the
+    muscles, always isochoric (`J` is untouched), and `N = 0` gives the rest metric."""
+    m, cfg = model.muscles, model.config
+    on = drive(cfg, t, m.period, m.phase, m.duty) * m.active  # [M, P]
+    alpha = 1.0 - cfg.contraction * on[:, None] * model.fibre_weight  # [M, T, P]
+    e = alpha ** -3 - 1.0
+    u = model.fibre_direction  # [M, 3, P]
+    n = jnp.einsum("mtp,mip,mjp->tijp", e, u, u)  # [T, 3, 3, P]
+    # det(I + N) - 1 without cancellation: tr N + (second invariant) + det N
+    tr = n[:, 0, 0] + n[:, 1, 1] + n[:, 2, 2]
+    minor = lambda i, j: n[:, i, i] * n[:, j, j] - n[:, i, j] * n[:, j, i]
+    det_n = (n[:, 0, 0] * minor(1, 2) - n[:, 0, 1] * (n[:, 1, 0] * n[:, 2, 2] - n[:, 1, 2] * n[:, 2, 0])
+             + n[:, 0, 2] * (n[:, 1, 0] * n[:, 2, 1] - n[:, 1, 1] * n[:, 2, 0]))
+    delta = tr + minor(0, 1) + minor(1, 2) + minor(0, 2) + det_n  # [T, P]
+    root = jnp.cbrt(1.0 + delta)
+    scale = 1.0 / root
+    dinv = model.rest_inverse  # [T, 3, 3]
+    metric = scale[:, None, None] * (model.rest_metric[..., None]
+                                     + jnp.einsum("tki,tijp,tlj->tklp", dinv, n, dinv))
+    # tr C_a^-1 - 3 = (3 + tr N) / root - 3, with root - 1 = delta / (root^2 + root + 1)
+    offset = (tr - 3.0 * delta / (root * root + root + 1.0)) * scale
+    return metric, offset

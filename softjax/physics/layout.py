@@ -17,8 +17,8 @@ import numpy as np
 from softjax.mesh.colouring import uncoloured_rows, with_colouring
 from softjax.mesh.tetmesh import TetMesh
 from softjax.physics import bodies
-from softjax.physics.actuation import muscle_patches
-from softjax.physics.constraints import rest_edges, rest_metric
+from softjax.physics.actuation import muscle_fibres, muscle_patches
+from softjax.physics.constraints import rest_edges, rest_inverse, rest_metric
 from softjax.physics.solver import step
 from softjax.physics.types import (
     MATERIAL_BOUNDS,
@@ -143,9 +143,13 @@ def init(
             period=jnp.asarray(muscles.period, dtype).T, phase=jnp.asarray(muscles.phase, dtype).T,
             duty=jnp.asarray(muscles.duty, dtype).T, active=muscles.active.T)
 
-    patch = None
-    if muscles is not None and config.muscle_radius > 0:
+    patch = direction = weight = dinv = None
+    if muscles is not None and config.muscle_model == "force" and config.muscle_radius > 0:
         patch = muscle_patches(x, mass, mesh.vertex_mask, muscles.pairs, config.muscle_radius)
+    if muscles is not None and config.muscle_model == "contract":
+        direction, weight = muscle_fibres(x, mesh.tets, mesh.tet_mask, muscles.pairs,
+                                          config.contraction_radius)
+        dinv = rest_inverse(x, mesh.tets).astype(dtype)
     jacobi_rows = uncoloured_rows(mesh.tet_colours, mesh.tet_mask)
     jacobi_count = rows_at_vertex(mesh.tets, jacobi_rows.astype(dtype), num_v)
     metric, det_inverse = rest_metric(x, mesh.tets)
@@ -156,7 +160,8 @@ def init(
                   jacobi_rows=jacobi_rows, jacobi_count=jacobi_count,
                   any_jacobi=jnp.any(jacobi_rows),
                   material=material, muscles=muscles, cycle=stiffness_cycle, config=config,
-                  patch=patch, vertex_body=vertex_body, tet_body=tet_body,
+                  patch=patch, fibre_direction=direction, fibre_weight=weight,
+                  rest_inverse=dinv, vertex_body=vertex_body, tet_body=tet_body,
                   segments=segments)
     positions = jnp.broadcast_to(x[:, :, None], (num_v, 3, p))
     v = jnp.zeros((num_v, 3, p), dtype)

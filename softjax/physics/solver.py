@@ -46,8 +46,9 @@ def row_order(num_rows: int, segments: int):
 class Parameters:
     """The per-frame material of every body (`[P]` leaves) and the rows' stiffness."""
 
-    def __init__(self, model: Model, factor):
+    def __init__(self, model: Model, factor, active=None):
         cfg, mat = model.config, model.material
+        self.active = active  # the contractile muscles' rest state, or None
         self.mu, self.bulk = moduli(mat.stretching_stiffness * factor,
                                     mat.volume_stiffness * factor, cfg)  # [P]
         self.moduli = jnp.stack([self.mu, self.bulk], 0)  # [2, P]
@@ -61,7 +62,7 @@ def position_rows(model: Model, params: Parameters, h):
     """The position pass's row update: the tets' XPBD step towards their constraints."""
 
     def update(x, idx, valid):
-        t, c, g = constraints.tet_terms(model, x, idx)
+        t, c, g = constraints.tet_terms(model, x, idx, params.active)
         dlam = constraints.multiplier_step(model, t, g, c, params.stiffness(model, idx, h),
                                            valid)
         return t, constraints.displacement(model, t, g, dlam)
@@ -186,19 +187,23 @@ def _check_failures(model: Model, state: SimState, x, v) -> SimState:
 def step(model: Model, state: SimState) -> SimState:
     """Advance one frame of `config.dt`. Pure and jittable.
 
-    `config.substeps` substeps, each: predict (gravity and muscles), project the tets,
+    Contractile muscles (`muscle_model` "contract") set the tets' rest state for the frame;
+    force muscles add their pull to the prediction. Then
+    `config.substeps` substeps, each: predict (gravity and force muscles), project the tets,
     hold the hanging nodes, resolve the ground with friction, take the velocity from the
     displacement and (with a viscosity) decay the tets' strain rate.
     Then, once a frame, damp each body's deformation velocity."""
     cfg = model.config
     h = cfg.dt / cfg.substeps
     t = state.step.astype(state.positions.dtype)
-    params = Parameters(model, actuation.stiffness_factor(model, t))
+    contract = model.muscles is not None and cfg.muscle_model == "contract"
+    active = actuation.active_metric(model, t) if contract else None
+    params = Parameters(model, actuation.stiffness_factor(model, t), active)
     elastic = position_rows(model, params, h)
 
     moving = (model.inv_mass > 0)[:, None, None]
     accel = jnp.zeros_like(state.positions).at[:, 2].add(-cfg.gravity)
-    if model.muscles is not None:
+    if model.muscles is not None and not contract:
         accel = accel + actuation.muscle_accelerations(model, state.positions, t)
     accel = accel * moving
     if cfg.viscosity > 0:

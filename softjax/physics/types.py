@@ -25,6 +25,8 @@ MATERIAL_BOUNDS: dict[str, tuple[float, float]] = {
 }
 
 SOLVERS = ("auto", "gauss_seidel", "hybrid")
+MUSCLE_MODELS = ("contract", "force")
+CONTRACTION_MAX = 0.5  # the most a muscle may shorten its tissue (a fraction of its length)
 
 
 def is_concrete_float(x) -> bool:
@@ -161,7 +163,18 @@ class SimConfig:
             sag and motion agree with 4x as many (`docs/physics.md`).
         gravity: m/s², along -z.
         density: kg/m³.
-        muscle_force: force of one firing muscle, N.
+        muscle_model: how a firing muscle acts (static). "contract": it shortens the
+            tissue around the segment between its two attachment vertices (an isochoric
+            active strain of the tets' rest shape, solved inside the tets' own constraints,
+            so it is bounded by the material's energy and cannot outrun the step;
+            `actuation.active_metric`, docs/physics.md "Muscles"). "force": the paper's
+            PhysX muscles, equal and opposite forces of `muscle_force` on the two ends.
+        contraction: with "contract", the fraction by which a fully firing muscle shortens
+            the tissue on its axis, in [0, 0.5].
+        contraction_radius: with "contract", the radius (m) of the capsule of tissue around
+            the muscle's segment that it contracts: in full within half of it, tapering
+            smoothly to nothing at it.
+        muscle_force: with "force", the force of one firing muscle, N.
         young_max: Young's modulus at stiffness 1, Pa.
         young_soft: modulus scale of the soft end of the stiffness mapping, Pa.
         poisson: Poisson's ratio of the material (at equal stretching and volume stiffness).
@@ -200,7 +213,10 @@ class SimConfig:
     substeps: int = 24
     gravity: float = 9.81
     density: float = 1000.0
-    muscle_force: float = 2.5
+    muscle_model: str = "contract"
+    contraction: float = 0.3
+    contraction_radius: float = 0.025
+    muscle_force: float = 1.0
     young_max: float = 2.8e5
     young_soft: float = 2.0e4
     poisson: float = 0.4
@@ -227,6 +243,16 @@ class SimConfig:
                                                                int | float | np.floating):
             raise ValueError("SimConfig.viscosity is static: it must be a Python float, got "
                              f"{self.viscosity!r}")
+        if self.muscle_model not in MUSCLE_MODELS:
+            raise ValueError(f"SimConfig.muscle_model must be one of {MUSCLE_MODELS}, got "
+                             f"{self.muscle_model!r}")
+        if is_concrete_float(self.contraction) and not (
+                0.0 <= float(self.contraction) <= CONTRACTION_MAX):
+            raise ValueError(f"SimConfig.contraction must be in [0, {CONTRACTION_MAX}] (a "
+                             f"fraction of the tissue's length), got {self.contraction!r}")
+        if is_concrete_float(self.contraction_radius) and not float(self.contraction_radius) > 0:
+            raise ValueError(f"SimConfig.contraction_radius must be > 0 (m), got "
+                             f"{self.contraction_radius!r}")
         for name in ("damping_rate", "muscle_force", "viscosity"):
             v = getattr(self, name)
             if is_concrete_float(v) and not float(v) >= 0:
@@ -246,10 +272,14 @@ class SimConfig:
                 self.muscle_radius, int | float | np.floating) or not self.muscle_radius >= 0:
             raise ValueError("SimConfig.muscle_radius is static: it must be a Python float >= 0 "
                              f"(m), got {self.muscle_radius!r}")
+        if self.muscle_model == "contract" and self.muscle_radius > 0:
+            raise ValueError(f"SimConfig.muscle_radius={self.muscle_radius!r} is the force "
+                             "model's patch; muscle_model='contract' takes contraction_radius "
+                             "instead (set muscle_radius=0, or muscle_model='force')")
 
 
 STATIC_CONFIG = ("substeps", "viscosity", "ground", "smooth_wave", "solver", "fail_on_inversion",
-                 "muscle_radius")
+                 "muscle_radius", "muscle_model")
 jax.tree_util.register_dataclass(
     SimConfig,
     data_fields=[f.name for f in dataclasses.fields(SimConfig) if f.name not in STATIC_CONFIG],
@@ -282,6 +312,12 @@ class Model:
     # with `config.muscle_radius > 0`: each muscle end's weights over the vertices,
     # `f[M, 2, V, P]`, summing to 1 per end (`actuation.muscle_patches`)
     patch: jax.Array | None = None
+    # with `config.muscle_model == "contract"`: each muscle's unit rest direction `f[M, 3, P]`,
+    # its weight over the tets `f[M, T, P]` (`actuation.muscle_fibres`) and the tets'
+    # `D_m^-1` `f[T, 3, 3]`
+    fibre_direction: jax.Array | None = None
+    fibre_weight: jax.Array | None = None
+    rest_inverse: jax.Array | None = None
     # a packed disjoint mesh (`layout.pack_bodies`): the body of each vertex `i32[V]` and tet
     # `i32[T]`, `segments` for the padding rows; None for equal blocks (`physics.bodies`)
     vertex_body: jax.Array | None = None
