@@ -366,7 +366,10 @@ def fingerprint(name: str, config, seed: int, abstract_state) -> dict:
 # reproduces what a run did before the field existed. A checkpoint that does not name one
 # resumes only while the run keeps that value (which need not stay the field's default).
 ADDED_FIELDS = {
-    "sim.muscle_radius": 0.0,  # 2026-12-22: point muscles before it
+    "sim.muscle_radius": 0.0,  # point muscles before it
+    "sim.muscle_model": "force",  # force muscles before the contractile model
+    "sim.contraction": 0.3,  # read by the contractile model only
+    "sim.contraction_radius": 0.05,
 }
 
 

@@ -599,7 +599,7 @@ def best_trajectory(run: Path, best: dict) -> dict:
         c = np.asarray(robots.rollout(r)[0].centroid, float)
         return np.linalg.norm(c[:, :2] - c[0, :2], axis=1)
 
-    still = robot._replace(sim=dataclasses.replace(robot.sim, muscle_force=0.0))
+    still = robot._replace(sim=dataclasses.replace(robot.sim, muscle_force=0.0, contraction=0.0))
     return {"distance": distance(robot), "still": distance(still), "dt": robot.sim.dt}
 
 

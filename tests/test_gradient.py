@@ -22,7 +22,7 @@ from softjax.mesh import box
 
 G = 9.81
 NUM_STEPS = 120
-SMOOTH = physics.SimConfig(smooth_wave=True, muscle_force=3.0)
+SMOOTH = physics.SimConfig(smooth_wave=True, muscle_model="force", muscle_force=3.0)
 GAIT = np.array([[40.0, 5.0, 0.5], [30.0, 13.0, 0.4]])
 MATERIAL = np.array([0.7, 0.8, 0.7, 0.3])
 

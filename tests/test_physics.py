@@ -269,7 +269,7 @@ def test_firing_muscle_pulls_its_vertices_together():
 
     def gap(duty):
         m = physics.Muscles.create([[a, b]], period=1000, phase=0, duty=duty)
-        config = physics.SimConfig(muscle_force=10.0)
+        config = physics.SimConfig(muscle_model="force", muscle_force=10.0)
         r = sim(mesh, physics.Material(), 30, muscles=m, config=config)
         return float(np.linalg.norm(r.positions[a] - r.positions[b]))
 
@@ -435,7 +435,7 @@ def test_population_in_batches_equals_one_batch():
     v0 = jnp.zeros((n, 3)).at[:, 0].set(values)
     run = jax.jit(lambda b: physics.simulate_population(
         mesh, mats, 40, muscles=muscles, initial_velocity=v0, record_every=10,
-        config=physics.SimConfig(muscle_force=3.0), batch_size=b), static_argnums=0)
+        config=physics.SimConfig(muscle_model="force", muscle_force=3.0), batch_size=b), static_argnums=0)
     whole, batched = run(n), run(4)
     for name in ("centroid", "positions", "velocities", "frames"):
         a, b = getattr(whole, name), getattr(batched, name)
@@ -655,7 +655,7 @@ def _check_phase_gradient():
     x = np.asarray(mesh.vertices)
     a = int(np.argmin(np.linalg.norm(x - [0.0, 0.0, 0.05], axis=1)))
     b = int(np.argmin(np.linalg.norm(x - [0.15, 0.1, 0.05], axis=1)))
-    config = physics.SimConfig(smooth_wave=True, muscle_force=3.0)
+    config = physics.SimConfig(smooth_wave=True, muscle_model="force", muscle_force=3.0)
 
     def displacement(phase):
         m = physics.Muscles(jnp.array([[a, b]]), jnp.array([40.0], jnp.float64), phase[None],
@@ -740,7 +740,8 @@ def ventral_wave(body, force=2.0, period=30.0, duty=0.5):
     segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # front to back, a side
     muscles = physics.Muscles.create(caterpillar_ventral_muscles(body), period=period,
                                      phase=(-segment % 4) * period / 4, duty=duty)
-    return muscles, dataclasses.replace(gait_material.SIM, muscle_force=force)
+    return muscles, dataclasses.replace(gait_material.SIM, muscle_model="force",
+                                        muscle_force=force, muscle_radius=0.02)
 
 
 def test_a_ventral_wave_crawls_and_is_converged():
@@ -807,7 +808,8 @@ def _pulled_block(cell, radius, frames=60):
     body = box(3 * n, n, n, cell)
     pair = nearest_vertex(body, np.array([[0.05, 0.05, 0.1], [0.25, 0.05, 0.1]]))
     muscles = physics.Muscles.create(pair[None], period=1e6, phase=0.0, duty=1.0)
-    cfg = physics.SimConfig(gravity=0.0, ground=False, muscle_force=1.0, muscle_radius=radius)
+    cfg = physics.SimConfig(gravity=0.0, ground=False, muscle_model="force", muscle_force=1.0,
+                            muscle_radius=radius)
     out = sim(body, physics.Material(0.3, 0.3, 0.8, 1.0), frames, muscles=muscles, config=cfg)
     rest, x = np.asarray(body.vertices)[pair], np.asarray(out.positions)[pair]
     return 1000 * (np.linalg.norm(rest[1] - rest[0]) - np.linalg.norm(x[1] - x[0]))
@@ -837,7 +839,7 @@ def test_a_patch_smaller_than_the_mesh_spacing_is_the_point_muscle_and_keeps_mom
     accel = {}
     for radius in (0.0, 0.01, 0.05):
         model, state = layout.init(body, physics.Material(), muscles,
-                                   config=physics.SimConfig(muscle_radius=radius))
+                                   config=physics.SimConfig(muscle_model="force", muscle_radius=radius))
         x = state.positions + 0.003 * jnp.sin(jnp.arange(state.positions.size)).reshape(
             state.positions.shape)  # a deformed pose, so the pull's lines are not the rest's
         accel[radius] = np.asarray(actuation.muscle_accelerations(model, x, 3.0))

@@ -45,15 +45,8 @@ from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
 from softjax.mesh import colouring
 
-SIM = physics.SimConfig(fail_on_inversion=True, viscosity=1.0)
-"""The developmental scheme's simulator settings: `SimConfig()`'s 24 substeps, a body with a
-tet turned inside out failed (it scores -inf: otherwise evolution finds bodies that rock on an
-inverted tet, a motion finer steps do not reproduce), and a material viscosity of 1 m²/s.
-Without the viscosity an evolved grown body is set rocking by each stiffness step, damped
-only by the solver's own numerical damping, and its distance changes with the step: the best
-bodies of 6 quick runs kept 80 % of it at 4x the substeps in 2 of 6 seeds, with it in 5 of 6,
-at 1.5x the cost. (Random, unevolved grown bodies gain nothing: 11 of 19 that move agree with
-4x with it, 10 of 19 without; docs/physics.md, "Defaults"; BENCHMARKS.md, "Fidelity".)"""
+SIM = physics.presets.GROWN
+"""The developmental scheme's simulator settings (`physics.presets.GROWN`)."""
 
 ITERATION_SCHEDULES = ("fixed", "linear")
 TRAJECTORIES = ("final", "mean", "max")

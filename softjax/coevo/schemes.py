@@ -35,18 +35,8 @@ from softjax import physics, sharding
 from softjax.coevo import operators as ops
 from softjax.coevo import strategy
 
-GAIT_SIM = physics.SimConfig(substeps=32, muscle_force=1.0, viscosity=0.5, smooth_wave=True,
-                             muscle_radius=0.02)
-"""The gait schemes' simulator settings: 32 substeps, 1 N muscles whose square waves rise and
-fall over a few steps (`smooth_wave`, edges about 8 steps from 10 to 90 %), a material
-viscosity of 0.5 m²/s, and each muscle end pulling on a 2 cm patch of vertices
-(`muscle_radius`). An instant step of a muscle's force, or the ringing it starts, moves a body
-by amounts that change with the step, and a point force's local deformation grows as the mesh
-refines; evolution finds both. With all three, the best gaits of 5 seeds of Table 1 keep 80 %
-of their distance at 4x the substeps on every mesh (29 of 30; with point forces none of the
-15 on med did), and evolved gaits on low keep it too (docs/physics.md, "Defaults"; RESULTS.md,
-"Table 1"). On the low caterpillar no two vertices are 2 cm apart, so its patches are its
-point muscles."""
+GAIT_SIM = physics.presets.GAIT
+"""The gait schemes' simulator settings (`physics.presets.GAIT`): contractile muscles."""
 
 
 class Robot(NamedTuple):

@@ -14,10 +14,9 @@ from __future__ import annotations
 
 from softjax.physics.types import SimConfig
 
-GAIT = SimConfig(substeps=32, viscosity=0.5, smooth_wave=True, muscle_model="contract",
-                 contraction=0.3, contraction_radius=0.06)
-"""The gait schemes' settings: a firing muscle shortens the tissue within 3 cm of its segment
-by 30 % (tapering to nothing at 6 cm), its square wave rising and falling over a few steps;
+GAIT = SimConfig(substeps=32, viscosity=0.5, smooth_wave=True)
+"""The gait schemes' settings: a firing muscle shortens the tissue within 2.5 cm of its segment
+by 30 % (tapering to nothing at 5 cm), its square wave rising and falling over a few steps;
 a material viscosity of 0.5 m²/s; 32 substeps (docs/physics.md, "Presets")."""
 
 GROWN = SimConfig(fail_on_inversion=True, viscosity=1.0)

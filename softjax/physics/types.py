@@ -215,7 +215,7 @@ class SimConfig:
     density: float = 1000.0
     muscle_model: str = "contract"
     contraction: float = 0.3
-    contraction_radius: float = 0.025
+    contraction_radius: float = 0.05
     muscle_force: float = 1.0
     young_max: float = 2.8e5
     young_soft: float = 2.0e4
