@@ -116,35 +116,46 @@ def muscle_fibres(rest, tets, tet_mask, pairs, radius):
     return direction, weight.astype(rest.dtype)
 
 
-def active_metric(model: Model, t):
-    """The tets' rest metric under the contractile muscles at step `t` (`config.muscle_model`
-    "contract"), `f[T, 3, 3, P]`, and `tr C_a^-1 - 3` `f[T, P]`.
+def adjugate(a):
+    """The adjugate of `[T, 3, 3, P]` matrices (`det(a) a^-1`), by cofactors."""
+    c = lambda i, j, k, l: a[:, i, j] * a[:, k, l] - a[:, i, l] * a[:, k, j]
+    rows = [[c(1, 1, 2, 2), -c(0, 1, 2, 2), c(0, 1, 1, 2)],
+            [-c(1, 0, 2, 2), c(0, 0, 2, 2), -c(0, 0, 1, 2)],
+            [c(1, 0, 2, 1), -c(0, 0, 2, 1), c(0, 0, 1, 1)]]
+    return jnp.stack([jnp.stack(r, 1) for r in rows], 1)
 
-    A firing muscle of activation `on` shortens the tissue around it by the factor
-    `alpha = 1 - contraction * on * w` along its rest direction `m` (`w` its weight over the
-    tets, `muscle_fibres`) and widens it by `alpha^(-1/2)` across, keeping the volume: an
-    active strain `F_a`, and the elastic part `F_e = F F_a^-1` carries the energy. The tets'
-    constraints then see the metric `Q_a = D_m^-1 C_a^-1 D_m^-T` in place of `D_m^-1 D_m^-T`.
-    Several muscles on one tet combine as `C_a^-1 = (I + N) / det(I + N)^(1/3)`,
-    `N = sum e m m^T` with `e = alpha^-3 - 1`: exact for one muscle, symmetric in the
-    muscles, always isochoric (`J` is untouched), and `N = 0` gives the rest metric."""
+
+def active_rest(model: Model, t):
+    """The tets' active rest shape under the contractile muscles at step `t`
+    (`config.muscle_model` "contract"): rest edges `f[T, k, i, P]` and their metric
+    `D_a^-1 D_a^-T` `f[T, k, l, P]`, for the tets' constraints to use in place of the rest
+    shape's.
+
+    A firing muscle shortens the tissue around it along its rest direction `m` and widens it
+    across, keeping the volume: an active strain `F_a`, and the elastic part `F_e = F F_a^-1`
+    carries the energy, so the active rest edges are `D_a = F_a D_m`. Per tet,
+    `G = sum w on m m^T` over the muscles (`w` the weights of `muscle_fibres`, which sum to
+    at most 1, `on` the wave), and `F_a = (I - k G) / det(I - k G)^(1/3)` with
+    `k = 1 - (1 - contraction)^(3/2)`: symmetric, isochoric (`J` is untouched), the exact
+    contraction by `1 - contraction` along `m` of one fully weighted muscle, never more than
+    that wherever muscles overlap, and the identity where none fires. The rest edges follow
+    the contracted shape, so a tet at its active rest has edge displacements near zero and
+    its constraints keep float32's precision there, as at the passive rest."""
     m, cfg = model.muscles, model.config
     on = drive(cfg, t, m.period, m.phase, m.duty) * m.active  # [M, P]
-    alpha = 1.0 - cfg.contraction * on[:, None] * model.fibre_weight  # [M, T, P]
-    e = alpha ** -3 - 1.0
     u = model.fibre_direction  # [M, 3, P]
-    n = jnp.einsum("mtp,mip,mjp->tijp", e, u, u)  # [T, 3, 3, P]
-    # det(I + N) - 1 without cancellation: tr N + (second invariant) + det N
-    tr = n[:, 0, 0] + n[:, 1, 1] + n[:, 2, 2]
-    minor = lambda i, j: n[:, i, i] * n[:, j, j] - n[:, i, j] * n[:, j, i]
-    det_n = (n[:, 0, 0] * minor(1, 2) - n[:, 0, 1] * (n[:, 1, 0] * n[:, 2, 2] - n[:, 1, 2] * n[:, 2, 0])
-             + n[:, 0, 2] * (n[:, 1, 0] * n[:, 2, 1] - n[:, 1, 1] * n[:, 2, 0]))
-    delta = tr + minor(0, 1) + minor(1, 2) + minor(0, 2) + det_n  # [T, P]
-    root = jnp.cbrt(1.0 + delta)
-    scale = 1.0 / root
+    g = jnp.einsum("mtp,mip,mjp->tijp", on[:, None] * model.fibre_weight, u, u)  # [T, 3, 3, P]
+    k = 1.0 - (1.0 - cfg.contraction) ** 1.5
+    a = jnp.eye(3, dtype=g.dtype)[None, :, :, None] - k * g
+    adj = adjugate(a)
+    det = jnp.sum(a[:, 0] * adj[:, :, 0], 1)  # [T, P], >= (1 - contraction)^(9/2)
+    root = jnp.cbrt(det)
+    eye = jnp.eye(3, dtype=g.dtype)[None, :, :, None]
+    # as changes of the rest shape's, so that where no muscle fires they are exactly it
+    fa = a / root[:, None, None] - eye
+    edges = model.rest_edges[..., None] + jnp.einsum("tijp,tkj->tkip", fa, model.rest_edges)
+    inv = adj / (root * root)[:, None, None]  # F_a^-1
+    inv2 = jnp.einsum("tijp,tjlp->tilp", inv, inv) - eye
     dinv = model.rest_inverse  # [T, 3, 3]
-    metric = scale[:, None, None] * (model.rest_metric[..., None]
-                                     + jnp.einsum("tki,tijp,tlj->tklp", dinv, n, dinv))
-    # tr C_a^-1 - 3 = (3 + tr N) / root - 3, with root - 1 = delta / (root^2 + root + 1)
-    offset = (tr - 3.0 * delta / (root * root + root + 1.0)) * scale
-    return metric, offset
+    metric = model.rest_metric[..., None] + jnp.einsum("tki,tijp,tlj->tklp", dinv, inv2, dinv)
+    return edges, metric

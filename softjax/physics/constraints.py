@@ -78,24 +78,23 @@ def tet_terms(model: Model, x, idx, active=None):
     """The constraint values `c` `[W, 2, P]` and their gradients `g` `[W, 2, 4, 3, P]` for
     the tet rows `idx`.
 
-    `active`: None, or the contracted rest state of contractile muscles
-    (`actuation.active_metric`): each tet's metric `D_m^-1 C_a^-1 D_m^-T` `[T, 3, 3, P]` and
-    `tr C_a^-1 - 3` `[T, P]`. The active strain is isochoric, so `J` is unchanged; only the
-    isochoric constraint's `tr F_e^T F_e = sum_kl Q_a,kl (d_k . d_l)` sees it."""
+    `active`: None, or the active rest shape of contractile muscles (`actuation.active_rest`):
+    each tet's rest edges `[T, k, i, P]` and their metric `[T, k, l, P]`, used in place of
+    the rest shape's. The active strain is isochoric, so `det D_a = det D_m` and
+    `rest_det_inverse` still holds."""
     t = model.mesh.tets[idx]
     p = x[t]  # [W, 4, 3, P]
     d = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
-    d0 = model.rest_edges[idx][..., None]  # [W, k, i, 1]
-    u = d - d0
     if active is None:
+        d0 = model.rest_edges[idx][..., None]  # [W, k, i, 1]
         q = model.rest_metric[idx][:, :, :, None, None]  # [W, k, l, 1, 1]
     else:
-        q = active[0][idx][:, :, :, None]  # [W, k, l, 1, P]
+        d0 = active[0][idx]  # [W, k, i, P]
+        q = active[1][idx][:, :, :, None]  # [W, k, l, 1, P]
+    u = d - d0
     qd = jnp.sum(q * d[:, None], 2)  # sum_l Q_kl d_l, [W, k, i, P]
     # tr F^T F - 3 = sum_kl Q_kl (d_k . d_l - d0_k . d0_l) = sum_kl Q_kl (u_k . d_l + d0_k . u_l)
     ic3 = jnp.sum(u * (qd + jnp.sum(q * d0[:, None], 2)), (1, 2))  # [W, P]
-    if active is not None:  # sum_kl Q_a,kl d0_k . d0_l = tr C_a^-1
-        ic3 = ic3 + active[1][idx]
     # d J / d d_k: the cross product of the other two edges, over det D_m
     cof = edge_cofactors(d)  # [W, k, i, P]
     inv = model.rest_det_inverse[idx][:, None]  # [W, 1]

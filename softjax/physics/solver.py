@@ -197,7 +197,7 @@ def step(model: Model, state: SimState) -> SimState:
     h = cfg.dt / cfg.substeps
     t = state.step.astype(state.positions.dtype)
     contract = model.muscles is not None and cfg.muscle_model == "contract"
-    active = actuation.active_metric(model, t) if contract else None
+    active = actuation.active_rest(model, t) if contract else None
     params = Parameters(model, actuation.stiffness_factor(model, t), active)
     elastic = position_rows(model, params, h)
 

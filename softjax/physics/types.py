@@ -167,7 +167,7 @@ class SimConfig:
             tissue around the segment between its two attachment vertices (an isochoric
             active strain of the tets' rest shape, solved inside the tets' own constraints,
             so it is bounded by the material's energy and cannot outrun the step;
-            `actuation.active_metric`, docs/physics.md "Muscles"). "force": the paper's
+            `actuation.active_rest`, docs/physics.md "Muscles"). "force": the paper's
             PhysX muscles, equal and opposite forces of `muscle_force` on the two ends.
         contraction: with "contract", the fraction by which a fully firing muscle shortens
             the tissue on its axis, in [0, 0.5].
