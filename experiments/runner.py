@@ -488,6 +488,8 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     if job.export and job.app.render.enabled and not interrupted and rows:
         exported = export_best(job, state, best, best_dir)
         files += [f"best/{f}" for f in exported.pop("files")]
+    if rows and not interrupted:
+        exported.update(best_locomotion(job, best))
     last_best = rows[-1].get("best") if rows else None
     run_best, found_in = _run_best(rows)
     summary = {
@@ -513,6 +515,20 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     }
     outputs.write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def best_locomotion(job: Job, best: dict) -> dict:
+    """`{"locomotion": ...}` of a robot with muscles: how the last best moves over its horizon
+    (`fitness.locomotion`: distance, second half, steady speed, gait or transient); empty
+    for a robot without muscles."""
+    from experiments import robots
+    from softjax.coevo import fitness
+
+    robot = job.entry.robot(best, job.config)
+    if robot.muscles is None:
+        return {}
+    out, _ = robots.rollout(robot)
+    return {"locomotion": fitness.locomotion(out.centroid, robot.sim.dt)}
 
 
 def _status(interrupted: str | None) -> str:

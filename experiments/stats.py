@@ -54,6 +54,7 @@ import yaml
 
 from experiments import outputs
 from experiments.reproductions import compute_seconds, parse_grid
+from softjax.coevo import fitness
 
 BOOTSTRAP = 10_000
 
@@ -595,12 +596,14 @@ def best_trajectory(run: Path, best: dict) -> dict:
 
     robot = _run_robot(run, best)
 
-    def distance(r):
-        c = np.asarray(robots.rollout(r)[0].centroid, float)
-        return np.linalg.norm(c[:, :2] - c[0, :2], axis=1)
+    def centroid(r):
+        return np.asarray(robots.rollout(r)[0].centroid, float)
 
+    distance = lambda c: np.linalg.norm(c[:, :2] - c[0, :2], axis=1)
     still = robot._replace(sim=dataclasses.replace(robot.sim, muscle_force=0.0, contraction=0.0))
-    return {"distance": distance(robot), "still": distance(still), "dt": robot.sim.dt}
+    moving = centroid(robot)
+    return {"distance": distance(moving), "still": distance(centroid(still)),
+            "dt": robot.sim.dt, "locomotion": fitness.locomotion(moving, robot.sim.dt)}
 
 
 TRAJECTORY_STEPS = (60, 240, 1000, 2000, 4000, 8000)  # steps at which `run_report` says how far
@@ -624,7 +627,16 @@ def trajectory_report(t: dict, generation) -> list[str]:
                 + f"; over the second half it gains {_mm(d[-1] - d[half])} mm "
                   f"({1000 * speed:.4f} mm/s; the distance's sd there {_mm(d[half:].std())} mm)"
                   f", and its farthest is {_mm(d.max())} mm at step {int(d.argmax())}. "
-                  f"With its muscles' force at 0 the body settles {_mm(still[-1])} mm."]
+                  f"With its muscles off the body settles {_mm(still[-1])} mm."
+                + _locomotion_text(t.get("locomotion"))]
+
+
+def _locomotion_text(loco: dict | None) -> str:
+    if not loco:
+        return ""
+    return (f" Steady speed {1000 * loco['steady_speed']:.3f} mm/s after the first "
+            f"{fitness.STEADY_SETTLE} steps; the second half carries "
+            f"{_mm(loco['second_half'])} of its {_mm(loco['distance'])} mm: a {loco['kind']}.")
 
 
 def plot_run_trajectory(data: dict, path) -> None:

@@ -110,3 +110,40 @@ def test_bad_arguments_raise():
         fitness.cycle_displacements(body[:100], 200)
     with pytest.raises(ValueError, match="centroid"):
         fitness.distance(jnp.zeros((10, 2)))
+
+
+def _cyclic_crawl(steps=600, speed=0.001, amplitude=0.002, period=60):
+    t = np.arange(steps + 1)
+    c = np.zeros((steps + 1, 3))
+    c[:, 0] = speed * t + amplitude * np.sin(2 * np.pi * t / period)
+    c[:, 1] = 0.5 * speed * t
+    return c
+
+
+def test_steady_scores_a_cyclic_crawl_at_its_speed_over_the_window():
+    c = _cyclic_crawl()
+    window = 600 - fitness.STEADY_SETTLE
+    speed = 0.001 * np.hypot(1.0, 0.5)
+    # an oscillation cut at the window's ends moves the slope by at most its amplitude
+    assert float(fitness.steady(c)) == pytest.approx(speed * window, abs=0.002)
+    loco = fitness.locomotion(c, 1 / 60)
+    assert loco["kind"] == "gait"
+    assert loco["steady_speed"] == pytest.approx(speed * 60, rel=0.02)
+
+
+def test_steady_gives_a_lean_and_a_timed_finish_almost_nothing():
+    # a body that leans 5 cm in the first 100 steps, rests, and jumps 3 cm on the very last
+    # step: `distance` pays 8 cm, `steady` well under 1 cm, and it is a transient
+    c = np.zeros((601, 3))
+    c[:100, 0] = np.linspace(0.0, 0.05, 100)
+    c[100:, 0] = 0.05
+    c[-1, 0] = 0.08
+    assert float(fitness.distance(c)) == pytest.approx(0.08, rel=1e-5)
+    assert float(fitness.steady(c)) < 0.01
+    assert fitness.locomotion(c, 1 / 60)["kind"] == "transient"
+
+
+def test_steady_refuses_a_settle_time_longer_than_the_horizon():
+    with pytest.raises(ValueError, match="settle must be an int"):
+        fitness.steady(_cyclic_crawl(steps=50))
+    assert float(fitness.steady(_cyclic_crawl(steps=50), settle=0)) > 0

@@ -7,7 +7,10 @@ set, or a non-finite centroid) scores `FAILED` (-inf), which every selection ope
 `softjax.coevo.operators` ranks last.
 
 Gait fitness (paper sections 3 and 4): the horizontal distance of the centroid between the
-first and the last step.
+first and the last step (`distance`, the paper's). `steady` scores only sustained motion:
+the least-squares horizontal velocity after a settle time, times the time it is measured
+over, so that a lean or a finish timed on an upswing earns almost nothing, and `locomotion`
+says of a trajectory whether it is a gait or a transient.
 
 Developmental fitness (paper section 5.3): "the displacement vector over each [stiffness]
 cycle recorded ... passed through a low-pass filter, which effectively ignores short term
@@ -79,6 +82,64 @@ def forward_distance(centroid, failed=None) -> Array:
     """Signed distance travelled along +x (the caterpillar's front), metres."""
     c = _check_centroid(centroid)
     return _or_failed(c[-1, 0] - c[0, 0], c, failed)
+
+
+STEADY_SETTLE = 60
+"""Steps (1 s at the default frame) that `steady` leaves out at the start: the body settling
+under its own weight and the first strokes' lean."""
+
+
+def steady(centroid, failed=None, settle: int = STEADY_SETTLE) -> Array:
+    """Steady-locomotion fitness: the speed of the body's sustained horizontal motion times
+    the time it is measured over, metres.
+
+    The velocity is the least-squares slope of the horizontal centroid against the step
+    over steps `settle .. num_steps`. Every part of an actuation cycle then counts with
+    about equal weight, and a cycle cut at either end of the window moves the slope by at
+    most its amplitude over the window's length: a lean, a transient that stops, or a final
+    step timed on an upswing (which `distance` rewards in full) earn almost nothing, while a
+    steady crawl scores its distance over the window.
+
+    Raises:
+        ValueError: `settle` leaves fewer than 2 steps to measure.
+    """
+    c = _check_centroid(centroid)
+    n = c.shape[0] - 1
+    if not isinstance(settle, int) or isinstance(settle, bool) or not 0 <= settle <= n - 2:
+        raise ValueError(f"settle must be an int in [0, num_steps - 2 = {n - 2}] steps, got "
+                         f"{settle!r}")
+    xy = c[settle:, :2]
+    t = jnp.arange(xy.shape[0], dtype=c.dtype)
+    t = t - jnp.mean(t)
+    slope = jnp.sum(t[:, None] * (xy - jnp.mean(xy, 0)), 0) / jnp.sum(t * t)  # m per step
+    return _or_failed(_norm(slope) * (n - settle), c, failed)
+
+
+# `locomotion`'s rule: a trajectory is a gait when its second half carries at least this share
+# of its distance and it moves at least `GAIT_MIN_DISTANCE` (m).
+GAIT_SECOND_HALF = 0.4
+GAIT_MIN_DISTANCE = 0.002
+
+
+def locomotion(centroid, dt: float, settle: int = STEADY_SETTLE) -> dict:
+    """How a trajectory moves (host): `{"distance", "second_half", "steady_speed",
+    "steady_distance", "kind"}`, metres and m/s. `second_half` is the horizontal distance
+    covered from the middle step to the end, projected on the whole run's direction;
+    `kind` is "gait" when the second half carries at least `GAIT_SECOND_HALF` of the
+    distance (and the distance is at least `GAIT_MIN_DISTANCE`), else "transient"."""
+    import numpy as np
+
+    c = np.asarray(centroid, np.float64)
+    net = c[-1, :2] - c[0, :2]
+    dist = float(np.linalg.norm(net))
+    half = (c.shape[0] - 1) // 2
+    direction = net / dist if dist > 0 else np.zeros(2)
+    second = float((c[-1, :2] - c[half, :2]) @ direction)
+    fit = float(steady(c.astype(np.float32), settle=settle))
+    n = c.shape[0] - 1
+    gait = dist >= GAIT_MIN_DISTANCE and second >= GAIT_SECOND_HALF * dist
+    return {"distance": dist, "second_half": second, "steady_speed": fit / ((n - settle) * dt),
+            "steady_distance": fit, "kind": "gait" if gait else "transient"}
 
 
 def _norm(v):

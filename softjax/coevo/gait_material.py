@@ -52,7 +52,7 @@ from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
 
 NUM_MUSCLES = 8
-FITNESSES = ("distance", "forward_distance")
+FITNESSES = ("distance", "forward_distance", "steady")
 REFINES = ("none", "gradient")
 # Fields read only by the refinement: the GA generation is compiled without them, so runs that
 # differ only in these share it.
@@ -129,6 +129,9 @@ class Config:
                              f"{self.num_elites} (the elites are refined) and at most "
                              f"population - num_elites = {self.population - self.num_elites} "
                              f"(the offspring rows the refined copies take)")
+        if self.refine != "none" and self.fitness not in gradient.OBJECTIVES:
+            raise ValueError(f"refine={self.refine!r} climbs the fitness by gradient, which "
+                             f"exists for {gradient.OBJECTIVES}, not fitness={self.fitness!r}")
         schemes.check_range("refine_learning_rate", self.refine_learning_rate, 0.0, np.inf)
         if not self.refine_learning_rate > 0:
             raise ValueError(f"refine_learning_rate must be > 0, got "

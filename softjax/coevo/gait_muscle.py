@@ -47,7 +47,7 @@ NUM_MUSCLES = 10
 FIRST = ("gait", "attachments")
 ATTACHMENT_MUTATIONS = ("neighbour", "surface")
 ATTACHMENT_INITS = ("random", "initial")
-FITNESSES = ("distance", "forward_distance")
+FITNESSES = ("distance", "forward_distance", "steady")
 
 SIM = schemes.GAIT_SIM
 """The simulator settings of the gait schemes (`schemes.GAIT_SIM`)."""

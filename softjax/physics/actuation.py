@@ -103,7 +103,7 @@ def muscle_fibres(rest, tets, tet_mask, pairs, radius):
     `d` of each tet's rest centroid from the muscle's rest segment: 1 for `d <= radius / 2`,
     then a smoothstep down to 0 at `d = radius` (0 for padded tets), divided by the tet's sum
     over the muscles where that exceeds 1: overlapping muscles share a tet, so that no tet is
-    contracted by more than `contraction` (`active_metric`). `rest` `[V, 3]`, `pairs`
+    contracted by more than `contraction` (`active_rest`). `rest` `[V, 3]`, `pairs`
     `i32[M, 2, P]`."""
     a = jnp.moveaxis(rest[pairs[:, 0]], -1, 1)  # [M, 3, P]
     b = jnp.moveaxis(rest[pairs[:, 1]], -1, 1)
