@@ -7,9 +7,10 @@ The gates of the locomotion model, each a measured row, each muscle model side b
   0.3 / 0.5 (the contractile model) or 1 / 4 N (the force model), on a soft (stiffness
   0.3) and a stiff (1.0) material: failures, the highest rise of a centroid, and the four
   best movers' distance at the setting against 4x its substeps;
-* **hand wave**: a tail-to-head wave along the belly (`caterpillar_ventral_muscles`, one
-  segment at a time) on the best-guess and the soft material, at the setting and 4x its
-  substeps, on the low, medlow and med caterpillars;
+* **hand-made waves**: tail-to-head waves along the flanks (the README's) and along the
+  belly (one segment at a time) on the best-guess and the soft material, at the setting and
+  4x its substeps, on the low, medlow and med caterpillars, for the contractile model and
+  the paper's force muscles;
 * **cost**: wall seconds per simulated second of the low caterpillar, in this run.
 
 Rollouts compared across substeps run in float64, as `bench.fidelity` does; the float32 row
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import time
 from datetime import date
 
@@ -58,12 +60,24 @@ def body_length(mesh) -> float:
     return float(x.max() - x.min())
 
 
-def hand_wave(mesh) -> physics.Muscles:
+def belly_wave(mesh) -> physics.Muscles:
     """A tail-to-head wave along the belly: one segment of the 8 ventral muscles (both
     sides in step) at a time, 15 steps each, a period of 60 steps."""
     segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # front to back
     return physics.Muscles.create(caterpillar_ventral_muscles(mesh), period=60,
                                   phase=(-segment % 4) * 15, duty=0.25)
+
+
+def flank_wave(mesh) -> physics.Muscles:
+    """The README's wave: the 8 flank muscles of the gait-material scheme, a segment (both
+    sides in step) starting every 15 steps from tail to head, each on for 30, a period of 60
+    steps."""
+    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])
+    return physics.Muscles.create(gait_material_muscles(mesh), period=60,
+                                  phase=(-segment % 4) * 15, duty=0.5)
+
+
+WAVES = {"flank": flank_wave, "belly": belly_wave}
 
 
 def random_muscles(key, mesh, num: int) -> physics.Muscles:
@@ -93,8 +107,9 @@ def alike(a, b) -> bool:
 
 
 def model_configs(base: physics.SimConfig):
-    """The settings each table compares: the contractile model at three strengths and the
-    force model at two."""
+    """The settings each table compares: the contractile model at three strengths, the
+    force model at two (1 N is the gait schemes' setting before the contractile model), and
+    `SimConfig()` itself."""
     out = []
     for c in (0.1, 0.3, 0.5):
         out.append((f"contract {c}", dataclasses.replace(base, muscle_model="contract",
@@ -102,6 +117,7 @@ def model_configs(base: physics.SimConfig):
     for f in (1.0, 4.0):
         out.append((f"force {f:g} N", dataclasses.replace(
             base, muscle_model="force", muscle_force=f, muscle_radius=0.02)))
+    out.append(("SimConfig() (24 substeps, no viscosity, hard edges)", physics.SimConfig()))
     return out
 
 
@@ -130,11 +146,12 @@ def random_table(base, num_gaits: int, seed: int = 7):
 
 def wave_table(base):
     rows = []
-    for name, cfg in model_configs(base):
+    configs = model_configs(base)
+    for (name, cfg), wname in itertools.product((configs[1], configs[3]), WAVES):
         for res in ("low", "medlow", "med"):
             mesh = as_dtype(caterpillar(res), jnp.float64)
             length = body_length(mesh)
-            wave = jax.tree.map(lambda a: a[None], hand_wave(mesh))
+            wave = jax.tree.map(lambda a: a[None], WAVES[wname](mesh))
             for mname, mat in (("best-guess", STIFF), ("soft", SOFT)):
                 subs = (cfg.substeps, 4 * cfg.substeps) if res == "low" else (cfg.substeps,)
                 dxs = []
@@ -142,7 +159,7 @@ def wave_table(base):
                     c, f = rollouts(mesh, mat, wave, dataclasses.replace(cfg, substeps=n))
                     dxs.append((float(c[0, -1, 0] - c[0, 0, 0]),
                                 float(c[0, -1, 0] - c[0, STEPS // 2, 0]), bool(f[0])))
-                row = dict(model=name, mesh=res, material=mname, length=length,
+                row = dict(model=name, wave=wname, mesh=res, material=mname, length=length,
                            dx=[d[0] for d in dxs], second_half=[d[1] for d in dxs],
                            failed=[d[2] for d in dxs])
                 print(row, flush=True)
@@ -154,7 +171,7 @@ def cost_table(base, repeats: int = 3):
     mesh = caterpillar("low")
     muscles = random_muscles(jax.random.key(0), mesh, 40)
     rows = []
-    for name, cfg in model_configs(base)[1::3]:  # contract 0.3, force 4 N
+    for name, cfg in model_configs(base)[1:5:3]:  # contract 0.3, force 4 N
         run = jax.jit(jax.vmap(lambda m, cfg=cfg: physics.simulate(
             mesh, STIFF, 120, muscles=m, config=cfg).centroid))
         jax.block_until_ready(run(muscles))
@@ -190,16 +207,19 @@ def render(base, random_rows, wave_rows, cost_rows):
                        f"{', '.join(map(fmt_cm, r['best_fine']))} | {r['kept']} / 4 |")
         out.append("")
     if wave_rows:
-        out += ["### A hand-made wave", "",
-                "The tail-to-head belly wave (`bench.locomotion.hand_wave`), 10 s, float64: "
-                f"the distance along x at {base.substeps} substeps (and at 4x on low), in cm "
-                "and body lengths, and the second half's share.", "",
-                "| model | mesh | material | distance, cm | body lengths | at 4x, cm | "
-                "second half |", "|---|---|---|---:|---:|---:|---:|"]
+        out += ["### Hand-made waves", "",
+                "Tail-to-head waves, 10 s, float64: the flank wave (the README's, "
+                "`bench.locomotion.flank_wave`) and the belly wave (one ventral segment at a "
+                "time, `belly_wave`). The distance along x (negative: tail first) at "
+                f"{base.substeps} substeps, and at 4x on low, in cm and body lengths, and the "
+                "second half's share of it.", "",
+                "| model | wave | mesh | material | distance, cm | body lengths | at 4x, cm | "
+                "second half |", "|---|---|---|---|---:|---:|---:|---:|"]
         for r in wave_rows:
             fine = fmt_cm(r["dx"][1]) if len(r["dx"]) > 1 else ""
             share = r["second_half"][0] / r["dx"][0] if abs(r["dx"][0]) > 1e-4 else 0.0
-            out.append(f"| {r['model']} | {r['mesh']} | {r['material']} | {fmt_cm(r['dx'][0])}"
+            out.append(f"| {r['model']} | {r['wave']} | {r['mesh']} | {r['material']} | "
+                       f"{fmt_cm(r['dx'][0])}"
                        f"{' (failed)' if r['failed'][0] else ''} | "
                        f"{r['dx'][0] / r['length']:.3f} | {fine} | {share:.2f} |")
         out.append("")

@@ -705,10 +705,9 @@ def test_bad_input_raises_naming_the_argument():
 
 
 def test_caterpillar_gait_is_converged_in_the_time_step():
-    """The README's gait at the gait schemes' setting (32 substeps, 1 N, viscous) covers the same
-    distance at twice the substeps, with no tet turned inside out, and without muscles the
-    body does not creep (BENCHMARKS.md, "Fidelity", has the distance against the
-    substeps)."""
+    """A flank wave at the gait schemes' setting (contractile muscles, 32 substeps, viscous)
+    covers the same distance at twice the substeps (within 15 % + 2 mm), with no tet turned
+    inside out, and without muscles the body does not creep."""
     from softjax.coevo import gait_material
     from softjax.mesh import caterpillar, gait_material_muscles
 
@@ -721,7 +720,8 @@ def test_caterpillar_gait_is_converged_in_the_time_step():
     runs = [sim(body, material, 300, muscles=gait, config=dataclasses.replace(cfg, substeps=n),
                 record_every=10) for n in (cfg.substeps, 2 * cfg.substeps)]
     moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
-    assert moved[0] == pytest.approx(moved[1], abs=0.002)
+    assert abs(moved[0]) > 0.01
+    assert abs(moved[0] - moved[1]) <= 0.15 * abs(moved[1]) + 0.002, moved
     tets = np.asarray(body.tets)
     for r in runs:
         p = np.asarray(r.frames)[:, tets]
@@ -776,25 +776,25 @@ def _readme_example() -> dict:
     return names
 
 
-def test_a_soft_caterpillar_crawls_at_the_gait_setting():
-    # The Motion goal at the converged gait setting, as the README shows it (its block is run
-    # here): gait_material.SIM (32 substeps, 1 N muscles with smoothed edges, viscosity 0.5),
-    # a soft caterpillar (stiffness 0.3, the stretching bound) and a tail-to-head belly wave
-    # in which one segment pulls at a time (duty 1/4, a 1 s period) crawls more than 1 cm in
-    # 10 s, and 4x the substeps agrees within 15 % + 2 mm. Its 1 N muscles shorten the soft
-    # cells by millimetres; at stiffness 1 the same wave moves 0.3 mm. Measured (float64):
-    # 2.08 / 2.04 / 2.15 / 2.18 / 1.81 cm at 16 / 24 / 32 / 64 / 96 substeps (BENCHMARKS.md,
-    # "Fidelity").
+def test_the_readme_caterpillar_crawls_and_is_converged():
+    # The README's block, run as written: at the gait preset (contractile muscles, float32)
+    # the stiff caterpillar crawls at least a quarter of its length in 10 s, and the same
+    # robot in float64 at 4x the substeps travels alike (within 15 % + 2 mm), with no body
+    # failing (BENCHMARKS.md, "Locomotion", has the wave on three meshes).
     readme = _readme_example()
-    body, gait, soft = readme["body"], readme["gait"], readme["soft"]
-    cfg = readme["gait_material"].SIM
-    finer = sim(body, soft, 600, muscles=gait, config=dataclasses.replace(
-        cfg, substeps=4 * cfg.substeps))
-    runs = [readme["rollout"], finer]
-    assert not any(bool(r.failed) for r in runs)
-    moved = [float(r.centroid[-1, 0] - r.centroid[0, 0]) for r in runs]
-    assert moved[0] > 0.01
-    assert abs(moved[0] - moved[1]) <= 0.15 * abs(moved[1]) + 0.002, moved
+    body, gait, rollout = readme["body"], readme["gait"], readme["rollout"]
+    length = float(np.ptp(np.asarray(body.vertices)[:, 0]))
+    moved = float(rollout.centroid[-1, 0] - rollout.centroid[0, 0])
+    assert abs(moved) >= 0.25 * length and not bool(rollout.failed)
+    cfg = physics.presets.GAIT
+    with jax.enable_x64(True):
+        as64 = lambda t: jax.tree.map(lambda a: a.astype(jnp.float64) if jnp.issubdtype(
+            a.dtype, jnp.floating) else a, t)
+        finer = sim(as64(body), physics.Material.best_guess(), 600, muscles=as64(gait),
+                    config=dataclasses.replace(cfg, substeps=4 * cfg.substeps))
+        fine = float(finer.centroid[-1, 0] - finer.centroid[0, 0])
+    assert not bool(finer.failed)
+    assert abs(moved - fine) <= 0.15 * abs(fine) + 0.002, (moved, fine)
 
 
 def _pulled_block(cell, radius, frames=60):

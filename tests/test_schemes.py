@@ -593,7 +593,7 @@ def test_gait_material_refined_run_beats_plain_run_on_the_smoothed_objective():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("name", ["gait_muscle", "gait_material", "developmental"])
 def test_evolved_gait_survives_finer_time_steps_at_the_default_sim(name, seed):
-    # What each scheme's SIM was chosen for (docs/physics.md, "Defaults"): the best robot of
+    # What each scheme's SIM was chosen for (docs/physics.md, "Presets"): the best robot of
     # the slow test's run (developmental: the quick preset), replayed alone at 2x and 4x the
     # substeps, still covers 80 % of its distance (the fidelity goal), for each of 3 seeds,
     # and none of it fails. (Developmental seeds 0-5 at its viscosity of 1 m²/s: 5 of 6 keep

@@ -189,7 +189,7 @@ class SimConfig:
         ground: whether the z = 0 ground plane exists (static).
         smooth_wave: the muscles' square waves and the stiffness cycle's switches with
             smoothed edges (`actuation.smooth_square_wave`) instead of jumps: the gait
-            schemes' setting (docs/physics.md, "Muscles and the stiffness cycle") and what
+            schemes' setting (docs/physics.md, "Wave edges") and what
             gradients in period, phase and duty need (static).
         wave_temperature: width of the smoothed edges, steps (10 to 90 % in about 4x it).
         solver: "gauss_seidel" (graph-coloured, needs a complete `mesh.tet_colours`),
@@ -201,12 +201,12 @@ class SimConfig:
         fail_on_inversion: a body with a real tet turned inside out (negative volume) at the
             end of a frame has failed: it is frozen and flagged like a non-finite one
             (static).
-        muscle_radius: 0 (a muscle pulls on its two vertices: point forces), or the radius
+        muscle_radius: with "force" only: 0 (a muscle pulls on its two vertices), or the radius
             (m) of the patch of tissue each muscle end pulls on: the vertices whose rest
             positions lie within it of the end's vertex share the pull in proportion to
             their mass times a smooth kernel `(1 - (d / r)^2)^2`, so the patch accelerates
             as one region of the body, the same on any mesh fine enough to resolve it
-            (docs/physics.md, "Muscles are point forces") (static).
+            (docs/physics.md, "Force muscles") (static).
     """
 
     dt: float = 1.0 / 60.0
