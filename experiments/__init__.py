@@ -1,4 +1,4 @@
-"""The softjax Hydra app: `python -m experiments.main` (see README.md, "The app").
+"""The softjax Hydra app: `python -m experiments.main` (see docs/app.md, "The app").
 
 `experiments.config` holds the structured configs and turns a composed config into the
 library's plain objects; `main` runs a scheme with checkpoints, metrics and progress;

@@ -235,7 +235,7 @@ class ExperimentConf:
 
 @dataclasses.dataclass
 class AppConfig:
-    """The root of the app's config (see README.md, "Config reference").
+    """The root of the app's config (see docs/app.md, "Config reference").
 
     Attributes:
         scheme: the scheme's node (`scheme=` group), mirroring its library Config.

@@ -1,0 +1,34 @@
+"""The flat API: `softjax.simulate`, `softjax.grow` and `softjax.evolve`, and the package
+docstring's example, run as written."""
+
+import doctest
+
+import jax
+import numpy as np
+import pytest
+
+import softjax
+from softjax import mesh, physics
+
+
+def test_the_package_example_runs_as_written():
+    result = doctest.testmod(softjax, raise_on_error=False, verbose=False)
+    assert result.attempted >= 5 and result.failed == 0
+
+
+def test_flat_names_are_the_sub_packages_functions():
+    body = mesh.caterpillar("low")
+    a = softjax.simulate(body, physics.Material(), 5)
+    b = physics.simulate(body, physics.Material(), 5)
+    np.testing.assert_array_equal(np.asarray(a.positions), np.asarray(b.positions))
+    grown = softjax.grow(softjax.lsystem.TABLE2, 2)
+    assert int(grown.mesh.tet_mask.sum()) == int(
+        softjax.lsystem.grow(softjax.lsystem.TABLE2, 2).mesh.tet_mask.sum()) > 1
+
+
+def test_evolve_refuses_an_unknown_scheme_or_a_foreign_config():
+    with pytest.raises(ValueError, match="unknown scheme 'walker'"):
+        softjax.evolve("walker", jax.random.key(0))
+    config = softjax.coevo.SCHEMES["gait_material"].Config()
+    with pytest.raises(ValueError, match="takes a softjax.coevo.gait_muscle.Config"):
+        softjax.evolve("gait_muscle", jax.random.key(0), config)
