@@ -1,4 +1,4 @@
-"""Cost of a substep against mesh size and population; writes BENCHMARKS.md '## Scaling'.
+"""Cost of a substep against mesh size and population; writes its section of BENCHMARKS.md.
 
 Two sweeps through the standard scene of `bench.physics` (0.1 m cubes, 5 tets each, dropped
 onto friction-0.5 ground, graph-coloured Gauss-Seidel, 4 substeps a frame, float32,

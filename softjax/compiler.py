@@ -5,7 +5,7 @@ constraint's vertices, the einsum of the volume constraint's denominator) to its
 library as separate calls. Inside the solver's colour loops there are 22 of them a substep,
 each on a few kilobytes, and their call overhead outweighs the arithmetic: the standard
 scene runs faster with them off and gives the same positions to float rounding
-(BENCHMARKS.md, "Compiler options"). Writing
+(`python -m bench.compiler` measures both). Writing
 the sums out by hand removes the calls too, but was slower than XLA's own reduction
 emitter: so the option it is.
 
