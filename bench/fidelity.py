@@ -54,7 +54,8 @@ from softjax.mesh import (  # noqa: E402
     place_on_ground,
 )
 from softjax.mesh.shapes import box  # noqa: E402
-from softjax.physics import layout, statics  # noqa: E402
+from softjax.physics import rollout as physics_rollout  # noqa: E402
+from softjax.physics import statics  # noqa: E402
 
 SUBSTEPS = (4, 8, 16, 32, 64, 128)
 QUICK_SUBSTEPS = (8, 16, 32, 64)
@@ -110,7 +111,8 @@ def rollout(mesh, material, steps, config, muscles=None, cycle=None, record_ever
     def run(mesh):
         model, state = physics.init(mesh, material, muscles, cycle, config)
         model = dataclasses.replace(model, inv_mass=jnp.where(pinned, 0.0, model.inv_mass))
-        return jax.tree.map(lambda a: a[0], layout._rollout(model, state, steps, record_every))
+        out = physics_rollout._rollout(model, state, steps, record_every)
+        return jax.tree.map(lambda a: a[0], out)
 
     return run(mesh)
 

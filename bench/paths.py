@@ -52,7 +52,8 @@ def run(frames: int, repeats: int, population: int = 40, size: str = "16x4x4",
     import jax.numpy as jnp
 
     from softjax import compiler, physics
-    from softjax.physics import layout
+    from softjax.physics import model as physics_model
+    from softjax.physics import rollout as physics_rollout
 
     mesh, config, _ = standard_scene(size, substeps)
     full = lambda v: jnp.full((population,), v, jnp.float32)
@@ -63,8 +64,8 @@ def run(frames: int, repeats: int, population: int = 40, size: str = "16x4x4",
         return physics.simulate(mesh, m, frames, muscles=mu, config=config).centroid
 
     def plain(m, mu=None):  # the rule bypassed: JAX's own batching of the same code
-        model, state = layout.init(mesh, m, mu, None, config)
-        return layout._rollout(model, state, frames, None).centroid[0]
+        model, state = physics_model.init(mesh, m, mu, None, config)
+        return physics_rollout._rollout(model, state, frames, None).centroid[0]
 
     def population_path(m, mu=None):
         return physics.simulate_population(mesh, m, frames, muscles=mu, config=config).centroid

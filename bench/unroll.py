@@ -46,7 +46,7 @@ def _cases():
     from softjax import lsystem
     from softjax import mesh as meshlib
     from softjax.coevo import developmental, gait_material, schemes
-    from softjax.physics import layout
+    from softjax.physics import model as physics_model
 
     cases = []
     cfg = gait_material.Config()
@@ -103,7 +103,7 @@ def _cases():
     def make_dev():
         return (lambda m: developmental.simulate_grown(m, dev).centroid, (grown,))
 
-    colours = jax.vmap(layout.colour)(grown).tet_colours.shape[1]
+    colours = jax.vmap(physics_model.colour)(grown).tet_colours.shape[1]
     cases.append((f"8 grown bodies (64 tets), {dev.steps} steps, {dev.sim.substeps} substeps",
                   colours, make_dev))
     return cases

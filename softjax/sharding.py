@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from softjax.physics.layout import pad_with_first, padded_size
+from softjax.physics.rollout import pad_with_first, padded_size
 
 __all__ = ["AXIS", "use_devices", "population_devices", "population_mesh", "map_population",
            "shard_population", "initialize_distributed"]

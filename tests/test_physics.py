@@ -548,7 +548,7 @@ def test_uncoloured_bodies_resolve_their_solver_as_one_body_does():
     # the union's jit colouring leaves its last colours empty for every body: the union skips
     # them (`solver.gauss_seidel`), one body alone under vmap cannot; the same numbers, and
     # the same derivative through the skipped passes
-    table = np.asarray(jax.vmap(physics.layout.colour)(meshes).tet_colours)
+    table = np.asarray(jax.vmap(physics.model.colour)(meshes).tet_colours)
     assert not np.any(table[:, -1] >= 0) and np.any(table[:, 0] >= 0)
     # (float64: in float32 these derivatives after the landing carry rounding noise of about
     # 1e-3 m per unit stiffness)
@@ -560,7 +560,7 @@ def test_uncoloured_bodies_resolve_their_solver_as_one_body_does():
             lambda b: physics.simulate(b, m, 8))(m64))))(0.9)
     assert abs(float(grad_plain)) > 1e-3  # landing, the stiffness moves the bodies
     np.testing.assert_allclose(grad_fast, grad_plain, rtol=1e-7)
-    assert physics.layout.resolved_config(physics.SimConfig(), False).solver == "hybrid"
+    assert physics.model.resolved_config(physics.SimConfig(), False).solver == "hybrid"
     with pytest.raises(ValueError, match="tet_colours"):
         physics.simulate_bodies(meshes, mat, 1, config=physics.SimConfig(solver="gauss_seidel"))
 
@@ -830,7 +830,8 @@ def test_a_muscle_pulling_on_a_patch_is_mesh_convergent_and_a_point_pull_is_not(
 
 def test_a_patch_smaller_than_the_mesh_spacing_is_the_point_muscle_and_keeps_momentum():
     from softjax.mesh import caterpillar, caterpillar_ventral_muscles
-    from softjax.physics import actuation, layout
+    from softjax.physics import actuation
+    from softjax.physics import model as physics_model
 
     body = caterpillar("low")  # 2.35 cm cells
     muscles = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
@@ -838,8 +839,9 @@ def test_a_patch_smaller_than_the_mesh_spacing_is_the_point_muscle_and_keeps_mom
     x = None
     accel = {}
     for radius in (0.0, 0.01, 0.05):
-        model, state = layout.init(body, physics.Material(), muscles,
-                                   config=physics.SimConfig(muscle_model="force", muscle_radius=radius))
+        model, state = physics_model.init(
+            body, physics.Material(), muscles,
+            config=physics.SimConfig(muscle_model="force", muscle_radius=radius))
         x = state.positions + 0.003 * jnp.sin(jnp.arange(state.positions.size)).reshape(
             state.positions.shape)  # a deformed pose, so the pull's lines are not the rest's
         accel[radius] = np.asarray(actuation.muscle_accelerations(model, x, 3.0))

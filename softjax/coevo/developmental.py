@@ -259,7 +259,7 @@ def body_sim(config: Config) -> physics.SimConfig:
     """The simulator settings grown bodies are rolled out with: `config.sim`, its solver
     "auto" resolved to "hybrid" (Gauss-Seidel over `colour_grown`'s table, with averaged
     Jacobi only for tets the colouring missed)."""
-    return physics.layout.resolved_config(config.sim, False)
+    return physics.model.resolved_config(config.sim, False)
 
 
 def simulate_grown(meshes, config: Config, num_steps: int | None = None,

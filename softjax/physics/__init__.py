@@ -13,8 +13,12 @@ frame. One module per stage, in the style of MJX's `_src`:
 * `contact`: the ground with Coulomb friction, and hanging-node ties;
 * `actuation`: muscles' square waves (contractile or force muscles) and the stiffness cycle;
 * `presets`: the measured settings `GAIT` and `GROWN`;
-* `layout`: `init`, and `simulate`, `simulate_population`, `simulate_bodies` (with
-  `pack_bodies`: different bodies at the cost of their real tets).
+* `model`: `init` (the `Model` and `SimState` of bodies sharing a mesh, with the solver
+  resolved for it), `centroid`, `volume`;
+* `rollout`: `simulate`, `simulate_population` (in cache-sized batches: `population_batch`),
+  `simulate_bodies`;
+* `packing`: `disjoint_union` and `pack_bodies` (different bodies as one mesh, at the cost of
+  their real tets: `packed_size`);
 * `bodies`: per-body sums over a disjoint mesh, in equal blocks or packed.
 
 The physics and its parameter mapping are written down in `docs/physics.md`.
@@ -22,20 +26,16 @@ The physics and its parameter mapping are written down in `docs/physics.md`.
 
 from softjax.physics import presets
 from softjax.physics.actuation import smooth_square_wave, square_wave
-from softjax.physics.layout import (
+from softjax.physics.material import moduli, young_modulus
+from softjax.physics.model import centroid, init, volume
+from softjax.physics.packing import disjoint_union, pack_bodies, packed_size
+from softjax.physics.rollout import (
     BATCH_STATE_BYTES,
-    centroid,
-    disjoint_union,
-    init,
-    pack_bodies,
-    packed_size,
     population_batch,
     simulate,
     simulate_bodies,
     simulate_population,
-    volume,
 )
-from softjax.physics.material import moduli, young_modulus
 from softjax.physics.solver import step
 from softjax.physics.types import (
     MATERIAL_BOUNDS,
@@ -51,8 +51,8 @@ from softjax.physics.types import (
 )
 
 __all__ = [
-    "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "MUSCLE_MODELS", "SOLVERS", "Material", "Model", "Muscles",
-    "Rollout", "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union",
+    "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "MUSCLE_MODELS", "SOLVERS", "Material", "Model",
+    "Muscles", "Rollout", "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union",
     "init", "moduli", "pack_bodies", "packed_size", "population_batch", "presets", "simulate",
     "simulate_bodies", "simulate_population", "smooth_square_wave", "square_wave", "step",
     "volume", "young_modulus",

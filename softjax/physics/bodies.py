@@ -5,9 +5,9 @@ innermost). With `segments = B > 1` it is `B` different bodies side by side (`P`
 one of two layouts:
 
 * equal blocks (`vertex_body` None): body `b` owns vertices `b * V/B .. (b + 1) * V/B - 1`,
-  each padded to one size (`layout.disjoint_union`);
+  each padded to one size (`packing.disjoint_union`);
 * packed (`vertex_body` `i32[V]`, `tet_body` `i32[T]`): only the real rows, body after body,
-  with the padding at the end marked `B` (`layout.pack_bodies`), so a batch of small bodies
+  with the padding at the end marked `B` (`packing.pack_bodies`), so a batch of small bodies
   does not pay for the largest one's padding.
 
 The sums are over the leading (vertex or tet) axis and return `[B, ...]` (`[1, ...]` for

@@ -318,7 +318,7 @@ class Model:
     fibre_direction: jax.Array | None = None
     fibre_weight: jax.Array | None = None
     rest_inverse: jax.Array | None = None
-    # a packed disjoint mesh (`layout.pack_bodies`): the body of each vertex `i32[V]` and tet
+    # a packed disjoint mesh (`packing.pack_bodies`): the body of each vertex `i32[V]` and tet
     # `i32[T]`, `segments` for the padding rows; None for equal blocks (`physics.bodies`)
     vertex_body: jax.Array | None = None
     tet_body: jax.Array | None = None
