@@ -27,8 +27,8 @@ positions. They are stored as float32 (plotly's base64 typed arrays, 4 bytes a c
 about 1/10 mm resolution at 1 m, far below what the eye sees), only for the vertices of the
 surface, and the number of frames is thinned evenly (the first and the last always kept) so
 that the frames take at most `frame_bytes` (default 4 MB); no other quantisation (the sizes
-of real pages are in docs/app.md, "Watching the robots: the viewer"). The written page is checked against
-`max_bytes` (10 MB): an oversized one is an error.
+of real pages are in docs/app.md, "Watching the robots: the viewer"). The written page is
+checked against `max_bytes` (10 MB): an oversized one is an error.
 """
 
 from __future__ import annotations
