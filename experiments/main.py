@@ -1,9 +1,12 @@
 """The Hydra app: `python -m experiments.main [scheme=...] [preset=...] [key=value ...]`.
 
-It composes the structured config (`experiments.config`), builds the scheme's plain library
-Config once, and hands the run to `experiments.runner` (checkpoints, metrics, progress and,
-at the end, plots and the export of the best individual). `experiment=...` runs one of the
-paper's reproductions instead (`experiments.reproductions`).
+It composes the structured config (`experiments.config`), sets up JAX and the devices
+(`experiments.devices`), finds the run folder and, for a resume, the config it runs with
+(`experiments.resume`), builds the scheme's plain library Config once, and hands the run to
+`experiments.runner` (checkpoints, metrics, progress and, at the end, plots and the export of
+the best individual). `experiment=...` runs one of the paper's reproductions instead
+(`experiments.reproductions`). Each invocation's run-folder records (config, invocations,
+log) go through one `experiments.records.RunRecords`.
 
 Run folder (Hydra's, or `run_dir=`)::
 
@@ -21,9 +24,12 @@ import hydra
 from omegaconf import DictConfig
 
 from experiments import config as app_config
-from experiments import runner
+from experiments import devices, resume, runner
+from experiments.records import RunRecords, guarded
 
 app_config.register()
+
+__all__ = ["main", "run"]
 
 log = logging.getLogger("experiments")
 
@@ -32,38 +38,38 @@ def run(cfg: DictConfig):
     """Run what `cfg` asks for; returns the best fitness of the run (for sweepers).
 
     With resume=true the run folder's own `config.yaml` is the config, and only what this
-    command line states explicitly changes it (`runner.resumed_config`).
+    command line states explicitly changes it (`resume.resumed_config`).
     """
     import jax
 
-    if cfg.resume:
-        runner.hold_log()  # for the run's own main.log, once it is known and compatible
-    runner.setup_jax(cfg.compile_cache)
-    runner.setup_devices(cfg.devices)
+    # A resume holds its log lines for the run's own main.log, once it is known and compatible.
+    records = RunRecords(hold=cfg.resume)
+    devices.setup_jax(cfg.compile_cache)
+    devices.setup_devices(cfg.devices)
     if cfg.experiment.name not in app_config.EXPERIMENTS:
         raise ValueError(f"experiment.name={cfg.experiment.name!r} is not one of "
                          f"{app_config.EXPERIMENTS}")
-    run_dir = runner.resolve_run_dir(cfg)
+    run_dir = resume.resolve_run_dir(cfg)
     if cfg.resume:
-        cfg = runner.resumed_config(cfg, run_dir)
+        cfg = resume.resumed_config(cfg, run_dir)
     if cfg.experiment.name != "none":
         from experiments import reproductions
 
-        return reproductions.run(cfg, run_dir)
+        return reproductions.run(cfg, run_dir, records)
     name = cfg.scheme.name
     entry, library = app_config.library_config(cfg)
     job = runner.Job(name, entry, library, int(cfg.seed), run_dir, cfg)
     log.info("%s (preset %s, seed %d) -> %s", name, cfg.preset.name, cfg.seed, run_dir)
     prepared = runner.prepare(job, cfg.resume, must_exist=cfg.resume)
     if jax.process_index() == 0:
-        runner.write_run_config(cfg, run_dir, log_here=True)
+        records.write_config(cfg, run_dir, log_here=True)
     summary = runner.evolve(job, cfg.resume, prepared)
     return summary["best_fitness"]
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig):
-    return runner.guarded(run, cfg)
+    return guarded(run, cfg)
 
 
 if __name__ == "__main__":

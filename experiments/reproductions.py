@@ -29,19 +29,21 @@ from omegaconf import DictConfig, OmegaConf
 
 from experiments import config as app_config
 from experiments import outputs
+from experiments.records import RunRecords
 
 log = logging.getLogger("experiments")
 
 
-def run(cfg: DictConfig, run_dir: Path):
-    """Run the reproduction `cfg.experiment.name`; returns its headline number (or None)."""
+def run(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
+    """Run the reproduction `cfg.experiment.name`, its run folders' records written through
+    `records` (default: a new `RunRecords`); returns its headline number (or None)."""
     name = cfg.experiment.name
     if name == "resolution_scaling":
-        return resolution_scaling(cfg, run_dir)
+        return resolution_scaling(cfg, run_dir, records)
     if name == "dev_iterations":
-        return dev_iterations(cfg, run_dir)
+        return dev_iterations(cfg, run_dir, records)
     if name == "dev_trajectory":
-        return dev_trajectory(cfg, run_dir)
+        return dev_trajectory(cfg, run_dir, records)
     raise ValueError(f"experiment.name={name!r} is not one of {app_config.EXPERIMENTS[1:]}")
 
 
@@ -65,16 +67,17 @@ def _sub_jobs(cfg: DictConfig, run_dir: Path, variants: dict):
     return jobs
 
 
-def _run_all(cfg: DictConfig, run_dir: Path, jobs) -> dict:
+def _run_all(cfg: DictConfig, run_dir: Path, jobs, records: RunRecords | None) -> dict:
     """Run the sub-runs in order (resuming and skipping finished ones); summaries by label.
 
     Every sub-run is prepared first (its checkpoint, if any, checked against the config), so
     an incompatible one stops the reproduction before anything is written.
     """
-    from experiments.runner import evolve, prepare, write_run_config
+    from experiments.runner import evolve, prepare
 
+    records = RunRecords() if records is None else records
     prepared = {job.label: prepare(job, cfg.resume) for job in jobs}
-    write_run_config(cfg, run_dir, log_here=True)
+    records.write_config(cfg, run_dir, log_here=True)
     summaries = {}
     for job in jobs:
         done = _finished(job)
@@ -82,7 +85,7 @@ def _run_all(cfg: DictConfig, run_dir: Path, jobs) -> dict:
             log.info("[%s] already complete, kept", job.label)
             summaries[job.label] = done
             continue
-        write_run_config(job.app, job.run_dir)
+        records.write_config(job.app, job.run_dir)
         summary = evolve(job, cfg.resume, prepared[job.label])
         summaries[job.label] = summary
         if summary["status"] != "complete":
@@ -150,12 +153,12 @@ def parse_grid(grid) -> list[tuple[str, int]]:
     return cells
 
 
-def resolution_scaling(cfg: DictConfig, run_dir: Path):
+def resolution_scaling(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
     _require_scheme(cfg, "gait_material")
     cells = parse_grid(cfg.experiment.grid)
     variants = {f"{end}_{k}": {"mesh": {"resolution": end, "switches": k}} for end, k in cells}
     jobs = _sub_jobs(cfg, run_dir, variants)
-    summaries = _run_all(cfg, run_dir, jobs)
+    summaries = _run_all(cfg, run_dir, jobs, records)
     lines = [
         "# Resolution scaling (Table 1)",
         "",
@@ -185,14 +188,14 @@ def resolution_scaling(cfg: DictConfig, run_dir: Path):
 
 
 # -------------------------------------------------------------------- Fig. 14
-def dev_iterations(cfg: DictConfig, run_dir: Path):
+def dev_iterations(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
     _require_scheme(cfg, "developmental")
     counts = [int(n) for n in cfg.experiment.iterations]
     if not counts or any(n < 1 for n in counts):
         raise ValueError(f"experiment.iterations must be positive ints, got {counts}")
     variants = {f"iterations_{n}": {"scheme": {"iterations": n}} for n in counts}
     jobs = _sub_jobs(cfg, run_dir, variants)
-    summaries = _run_all(cfg, run_dir, jobs)
+    summaries = _run_all(cfg, run_dir, jobs, records)
     c = jobs[0].config
     lines = [
         "# Developmental fitness against growth iterations (Fig. 14)",
@@ -256,10 +259,11 @@ def stage_fitness(genome, config, last: int, max_tets: int | None = None):
     return fitness, tets
 
 
-def dev_trajectory(cfg: DictConfig, run_dir: Path):
+def dev_trajectory(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
     _require_scheme(cfg, "developmental")
-    from experiments.runner import Job, evolve, prepare, write_run_config
+    from experiments.runner import Job, evolve, prepare
 
+    records = RunRecords() if records is None else records
     entry, config = app_config.library_config(cfg)
     if cfg.experiment.source_run:
         source = Path(cfg.experiment.source_run) / "summary.json"
@@ -287,11 +291,11 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path):
                              f"with another config; evaluate its stages with the same one:\n  "
                              + "\n  ".join(diffs))
         best = summary["best"]
-        write_run_config(cfg, run_dir, log_here=True)
+        records.write_config(cfg, run_dir, log_here=True)
     else:
         job = Job("developmental", entry, config, int(cfg.seed), run_dir, cfg)
         prepared = prepare(job, cfg.resume)
-        write_run_config(cfg, run_dir, log_here=True)
+        records.write_config(cfg, run_dir, log_here=True)
         summary = evolve(job, cfg.resume, prepared)
         if summary["status"] != "complete":
             return None

@@ -410,8 +410,8 @@ def test_each_scheme_keeps_its_own_sim_unless_sim_is_set():
 
 def test_cpu_devices_split_the_host_before_jax_starts():
     # A fresh process: the split must come before JAX starts its backend.
-    script = ("from experiments import config, runner\n"
-              "runner.setup_devices(config.DevicesConf(cpu_devices=2))\n"
+    script = ("from experiments import config, devices\n"
+              "devices.setup_devices(config.DevicesConf(cpu_devices=2))\n"
               "import jax\n"
               "from softjax import sharding\n"
               "print(len(jax.devices('cpu')), len(sharding.use_devices(None)))\n")
@@ -430,11 +430,11 @@ def test_cpu_devices_split_the_host_before_jax_starts():
 def test_cpu_devices_bad_value_or_too_late_is_refused(count, message):
     import jax
 
-    from experiments import runner
+    from experiments import devices
 
     have = len(jax.devices("cpu"))  # this test process's backend exists now
     with pytest.raises(ValueError, match=message):
-        runner.split_cpu(have + 1 if count == "more" else count)
+        devices.split_cpu(have + 1 if count == "more" else count)
 
 
 def test_overrides_reach_the_library_config():

@@ -16,7 +16,7 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 from experiments import config as app_config
-from experiments import reproductions, runner, sweep
+from experiments import reproductions, resume, runner, sweep
 from softjax.coevo import schemes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +39,7 @@ def test_runs_are_grouped_by_scheme_and_reproductions_by_experiment(overrides, g
     cfg = _compose(*overrides, hydra=True)
     root = cfg.outputs_root
     assert Path(cfg.hydra.run.dir).parent == Path(root) / group
-    assert runner.run_group(cfg) == group
+    assert resume.run_group(cfg) == group
 
 
 # -------------------------------------------------------------------- what a resume runs
@@ -54,28 +54,28 @@ def test_resume_runs_with_the_run_folders_own_config(tmp_path):
     folder = _saved_run(tmp_path / "x", "scheme=gait_muscle", "preset=smoke",
                         "scheme.population=6", "sim.substeps=20")
     line = ["resume=true", f"run_dir={folder}"]
-    cfg = runner.resumed_config(_compose(*line), folder, overrides=line)
+    cfg = resume.resumed_config(_compose(*line), folder, overrides=line)
     assert cfg.scheme.name == "gait_muscle" and cfg.preset.name == "smoke"
     assert cfg.scheme.population == 6 and cfg.sim.substeps == 20
     assert cfg.resume and cfg.run_dir == str(folder)
     # What the command line states changes it; restating the run's own scheme does not.
     line = ["resume=true", f"run_dir={folder}", "scheme=gait_muscle",
             "scheme.generations_each=9"]
-    cfg = runner.resumed_config(_compose(*line), folder, overrides=line)
+    cfg = resume.resumed_config(_compose(*line), folder, overrides=line)
     assert cfg.scheme.generations_each == 9 and cfg.scheme.population == 6
     # A different scheme is a different config (the checkpoint then refuses it).
     line = ["resume=true", f"run_dir={folder}", "scheme=developmental"]
-    assert runner.resumed_config(_compose(*line), folder, overrides=line).scheme.name == \
+    assert resume.resumed_config(_compose(*line), folder, overrides=line).scheme.name == \
         "developmental"
     # An edit to config.yaml is what the resume runs, not silently dropped.
     text = (folder / "config.yaml").read_text().replace("population: 6", "population: 5")
     (folder / "config.yaml").write_text(text)
     line = ["resume=true", f"run_dir={folder}"]
-    assert runner.resumed_config(_compose(*line), folder, overrides=line).scheme.population == 5
+    assert resume.resumed_config(_compose(*line), folder, overrides=line).scheme.population == 5
     # ... and a typo in it is named.
     (folder / "config.yaml").write_text(text.replace("population: 5", "populaton: 5"))
     with pytest.raises(ValueError, match="populaton"):
-        runner.resumed_config(_compose(*line), folder, overrides=line)
+        resume.resumed_config(_compose(*line), folder, overrides=line)
 
 
 def test_resume_keeps_the_sim_its_checkpoint_ran_with(tmp_path):
@@ -94,27 +94,27 @@ def test_resume_keeps_the_sim_its_checkpoint_ran_with(tmp_path):
               {"scheme": "gait_muscle", "seed": 0, "config": {"sim": ran}, "state": {}})
     ckpt.close()
     line = ["resume=true", f"run_dir={folder}"]
-    cfg = runner.resumed_config(_compose(*line), folder, overrides=line)
+    cfg = resume.resumed_config(_compose(*line), folder, overrides=line)
     assert (cfg.sim.substeps, cfg.sim.viscosity, cfg.sim.muscle_radius) == (20, 0.25, 0.0)
     assert app_config.library_config(cfg)[1].sim.muscle_radius == 0.0
     line = ["resume=true", f"run_dir={folder}", "sim.substeps=40"]
-    cfg = runner.resumed_config(_compose(*line), folder, overrides=line)
+    cfg = resume.resumed_config(_compose(*line), folder, overrides=line)
     assert (cfg.sim.substeps, cfg.sim.viscosity) == (40, 0.25)
     # a run without a checkpoint yet resumes with today's defaults
     bare = _saved_run(tmp_path / "y", "scheme=gait_muscle", "preset=smoke")
     line = ["resume=true", f"run_dir={bare}"]
-    cfg = runner.resumed_config(_compose(*line), bare, overrides=line)
+    cfg = resume.resumed_config(_compose(*line), bare, overrides=line)
     assert app_config.library_config(cfg)[1].sim.muscle_radius == 0.02
 
 
 def test_resume_refuses_another_kind_of_run(tmp_path):
     folder = _saved_run(tmp_path / "repro", "experiment=resolution_scaling", "preset=smoke")
     line = ["resume=true", f"run_dir={folder}"]
-    assert runner.resumed_config(_compose(*line), folder, overrides=line).experiment.name == \
+    assert resume.resumed_config(_compose(*line), folder, overrides=line).experiment.name == \
         "resolution_scaling"
     line = ["resume=true", f"run_dir={folder}", "experiment=none"]
     with pytest.raises(ValueError, match="holds an experiment=resolution_scaling run"):
-        runner.resumed_config(_compose(*line), folder, overrides=line)
+        resume.resumed_config(_compose(*line), folder, overrides=line)
 
 
 @pytest.mark.parametrize("make, message", [
@@ -125,7 +125,7 @@ def test_resume_names_what_is_wrong_with_run_dir(tmp_path, make, message):
     folder = tmp_path / "nowhere"
     make(folder)
     with pytest.raises(ValueError, match=f"run_dir='{folder}' {message}"):
-        runner.resolve_run_dir(_compose("resume=true", f"run_dir={folder}"))
+        resume.resolve_run_dir(_compose("resume=true", f"run_dir={folder}"))
 
 
 # -------------------------------------------------------------------- a crash
