@@ -29,7 +29,7 @@ import numpy as np
 
 from experiments import outputs
 from experiments.calibration import slow_test_config
-from experiments.stats import bootstrap_interval
+from experiments.statistics import bootstrap_interval
 from softjax import mesh as meshlib
 from softjax.coevo import SCHEMES, gait_muscle
 
