@@ -232,18 +232,19 @@ class GracefulStop:
         return False
 
 
-def holds_checkpoint(folder, experiment: str = "none") -> bool:
+def holds_checkpoint(folder, experiment: str = app_config.ORDINARY_RUN) -> bool:
     """Whether `folder` holds a complete checkpoint of a run of this kind: an ordinary run's
     own `checkpoints/`; a reproduction's own or one of its sub-runs' (`runs/*/checkpoints`).
     """
     folder = Path(folder)
     candidates = [folder / "checkpoints"]
-    if experiment != "none":
+    if experiment != app_config.ORDINARY_RUN:
         candidates += sorted(folder.glob("runs/*/checkpoints"))
     return any(c.is_dir() and Checkpointer(c).latest_step() is not None for c in candidates)
 
 
-def find_resumable(root, group: str, experiment: str = "none", exclude=None) -> Path | None:
+def find_resumable(root, group: str, experiment: str = app_config.ORDINARY_RUN,
+                   exclude=None) -> Path | None:
     """The most recently started run folder under `root/group/` that holds a checkpoint of
     a run of kind `experiment` (its `config.yaml` says so, where it has one).
 

@@ -200,7 +200,8 @@ class DevicesConf:
     cpu_devices: int | None = None
 
 
-EXPERIMENTS = ("none", "resolution_scaling", "dev_iterations", "dev_trajectory")
+ORDINARY_RUN = "none"
+"""The `experiment.name` of an ordinary run; the reproductions' are `experiments.registry`'s."""
 TABLE1_GRID = ["low:0", "medlow:0", "medlow:1", "med:0", "med:1", "med:2", "max:0", "max:4"]
 
 
@@ -224,7 +225,7 @@ class ExperimentConf:
         export_best: also render the best of every sub-run (GIF, STL, ParaView).
     """
 
-    name: str = "none"
+    name: str = ORDINARY_RUN
     grid: list[str] = dataclasses.field(default_factory=lambda: list(TABLE1_GRID))
     iterations: list[int] = dataclasses.field(default_factory=lambda: [20, 40, 100])
     trajectory_iterations: int | None = None
@@ -268,7 +269,7 @@ class AppConfig:
 def run_group(experiment: str, scheme: str) -> str:
     """The folder under `outputs_root` holding runs of this kind: the experiment's name for
     a reproduction, else the scheme's (so a resume of one never finds the other)."""
-    return scheme if experiment == "none" else experiment
+    return scheme if experiment == ORDINARY_RUN else experiment
 
 
 @functools.cache

@@ -46,16 +46,16 @@ def run(cfg: DictConfig):
     records = RunRecords(hold=cfg.resume)
     devices.setup_jax(cfg.compile_cache)
     devices.setup_devices(cfg.devices)
-    if cfg.experiment.name not in app_config.EXPERIMENTS:
+    from experiments import registry
+
+    if cfg.experiment.name not in registry.NAMES:
         raise ValueError(f"experiment.name={cfg.experiment.name!r} is not one of "
-                         f"{app_config.EXPERIMENTS}")
+                         f"{registry.NAMES}")
     run_dir = resume.resolve_run_dir(cfg)
     if cfg.resume:
         cfg = resume.resumed_config(cfg, run_dir)
-    if cfg.experiment.name != "none":
-        from experiments import reproductions
-
-        return reproductions.run(cfg, run_dir, records)
+    if cfg.experiment.name != app_config.ORDINARY_RUN:
+        return registry.EXPERIMENTS[cfg.experiment.name].start(cfg, run_dir, records)
     name = cfg.scheme.name
     entry, library = app_config.library_config(cfg)
     job = runner.Job(name, entry, library, int(cfg.seed), run_dir, cfg)

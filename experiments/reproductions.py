@@ -11,6 +11,10 @@
   grammar from 1 to `trajectory_iterations` iterations, normalised by the fitness at the
   iteration limit; writes `trajectory.csv`, `trajectory.json` and `trajectory.png`.
 
+Each is an entry of `experiments.registry.EXPERIMENTS` (the scheme it evolves, which the
+entry checks before running it, its run function here and its statistics over seeds); the
+app starts them through it.
+
 Sub-runs live in `<run>/runs/<label>/` with the outputs of an ordinary run (metrics, plots,
 summary, checkpoints), so `resume=true` continues an interrupted reproduction: finished
 sub-runs are kept, the interrupted one resumes, and every sub-run's checkpoint is checked
@@ -32,25 +36,6 @@ from experiments import outputs
 from experiments.records import RunRecords
 
 log = logging.getLogger("experiments")
-
-
-def run(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
-    """Run the reproduction `cfg.experiment.name`, its run folders' records written through
-    `records` (default: a new `RunRecords`); returns its headline number (or None)."""
-    name = cfg.experiment.name
-    if name == "resolution_scaling":
-        return resolution_scaling(cfg, run_dir, records)
-    if name == "dev_iterations":
-        return dev_iterations(cfg, run_dir, records)
-    if name == "dev_trajectory":
-        return dev_trajectory(cfg, run_dir, records)
-    raise ValueError(f"experiment.name={name!r} is not one of {app_config.EXPERIMENTS[1:]}")
-
-
-def _require_scheme(cfg: DictConfig, scheme: str):
-    if cfg.scheme.name != scheme:
-        raise ValueError(f"experiment={cfg.experiment.name} runs scheme={scheme}, got "
-                         f"scheme={cfg.scheme.name}")
 
 
 def _sub_jobs(cfg: DictConfig, run_dir: Path, variants: dict):
@@ -154,7 +139,7 @@ def parse_grid(grid) -> list[tuple[str, int]]:
 
 
 def resolution_scaling(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
-    _require_scheme(cfg, "gait_material")
+    """Table 1: a run per `experiment.grid` cell; `resolution_scaling.md` and `.png`."""
     cells = parse_grid(cfg.experiment.grid)
     variants = {f"{end}_{k}": {"mesh": {"resolution": end, "switches": k}} for end, k in cells}
     jobs = _sub_jobs(cfg, run_dir, variants)
@@ -162,7 +147,7 @@ def resolution_scaling(cfg: DictConfig, run_dir: Path, records: RunRecords | Non
     lines = [
         "# Resolution scaling (Table 1)",
         "",
-        f"gait_material, preset {cfg.preset.name}: population {jobs[0].config.population}, "
+        f"{cfg.scheme.name}, preset {cfg.preset.name}: population {jobs[0].config.population}, "
         f"{jobs[0].config.generations} generations, {jobs[0].config.steps} steps, switches "
         f"every {jobs[0].config.resolution_every} generations, seed {cfg.seed}. Fitness: best "
         f"over the run, and of the last generation (m; they differ when a switch lowers it). Wall "
@@ -182,14 +167,14 @@ def resolution_scaling(cfg: DictConfig, run_dir: Path, records: RunRecords | Non
         lines += ["", "(interrupted: rows missing; resume=true completes it)"]
     (run_dir / "resolution_scaling.md").write_text("\n".join(lines) + "\n")
     outputs.plot_curves(_curves(summaries, run_dir), run_dir / "resolution_scaling.png",
-                        "gait_material: best fitness per generation (end mesh_switches)")
+                        f"{cfg.scheme.name}: best fitness per generation (end mesh_switches)")
     log.info("wrote %s", run_dir / "resolution_scaling.md")
     return None
 
 
 # -------------------------------------------------------------------- Fig. 14
 def dev_iterations(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
-    _require_scheme(cfg, "developmental")
+    """Fig. 14: a run per `experiment.iterations` count; `dev_iterations.md` and `.png`."""
     counts = [int(n) for n in cfg.experiment.iterations]
     if not counts or any(n < 1 for n in counts):
         raise ValueError(f"experiment.iterations must be positive ints, got {counts}")
@@ -200,7 +185,7 @@ def dev_iterations(cfg: DictConfig, run_dir: Path, records: RunRecords | None = 
     lines = [
         "# Developmental fitness against growth iterations (Fig. 14)",
         "",
-        f"developmental, preset {cfg.preset.name}: population {c.population}, "
+        f"{cfg.scheme.name}, preset {cfg.preset.name}: population {c.population}, "
         f"{c.generations} generations, {c.steps} steps, max_tets {c.max_tets}, seed "
         f"{cfg.seed}. Fitness in m; tets and overflow of the last generation's population.",
         "",
@@ -225,7 +210,7 @@ def dev_iterations(cfg: DictConfig, run_dir: Path, records: RunRecords | None = 
     curves = {f"{n} iterations": v for n, v in zip(counts, _curves(summaries, run_dir).values(),
                                                      strict=False)}
     outputs.plot_curves(curves, run_dir / "dev_iterations.png",
-                        "developmental: best fitness per generation")
+                        f"{cfg.scheme.name}: best fitness per generation")
     log.info("wrote %s", run_dir / "dev_iterations.md")
     return None
 
@@ -260,7 +245,8 @@ def stage_fitness(genome, config, last: int, max_tets: int | None = None):
 
 
 def dev_trajectory(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
-    _require_scheme(cfg, "developmental")
+    """Fig. 17: one run (or `experiment.source_run`'s best), then the fitness of every stage
+    of its best grammar; `trajectory.csv`, `trajectory.json` and `trajectory.png`."""
     from experiments.runner import Job, evolve, prepare
 
     records = RunRecords() if records is None else records
@@ -280,11 +266,11 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path, records: RunRecords | None = 
             raise ValueError(f"experiment.source_run: {source} is a run with status "
                              f"{summary.get('status')!r}; its best grammar is taken only from "
                              f"a complete run")
-        if summary.get("scheme") != "developmental":
-            raise ValueError(f"{source} is a {summary.get('scheme')} run, not developmental")
-        current = app_config.fingerprint("developmental", config, cfg.seed, {})
+        if summary.get("scheme") != entry.name:
+            raise ValueError(f"{source} is a {summary.get('scheme')} run, not {entry.name}")
+        current = app_config.fingerprint(entry.name, config, cfg.seed, {})
         diffs = [d for d in app_config.fingerprint_differences(
-            {"scheme": "developmental", "seed": cfg.seed, "config": summary["config"],
+            {"scheme": entry.name, "seed": cfg.seed, "config": summary["config"],
              "state": {}}, current) if not d.startswith("seed")]
         if diffs:
             raise ValueError(f"experiment.source_run={cfg.experiment.source_run!r} was evolved "
@@ -293,7 +279,7 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path, records: RunRecords | None = 
         best = summary["best"]
         records.write_config(cfg, run_dir, log_here=True)
     else:
-        job = Job("developmental", entry, config, int(cfg.seed), run_dir, cfg)
+        job = Job(entry.name, entry, config, int(cfg.seed), run_dir, cfg)
         prepared = prepare(job, cfg.resume)
         records.write_config(cfg, run_dir, log_here=True)
         summary = evolve(job, cfg.resume, prepared)

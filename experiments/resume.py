@@ -84,7 +84,7 @@ def resolve_run_dir(cfg: DictConfig) -> Path:
     group = run_group(cfg)
     found = find_resumable(cfg.outputs_root, group, experiment, exclude=hydra_dir)
     if found is None:
-        what = "run" if experiment == "none" else f"experiment={experiment} run"
+        what = "run" if experiment == app_config.ORDINARY_RUN else f"experiment={experiment} run"
         raise ValueError(f"resume=true but no {what} with a checkpoint under "
                          f"{str(Path(cfg.outputs_root) / group)!r}; give run_dir=PATH")
     log.info("resuming the most recent %s run: %s", group, found)
@@ -162,7 +162,8 @@ def resumed_config(cfg: DictConfig, run_dir: Path,
                                      merged["scheme"])
     except Exception as error:  # noqa: BLE001 -- OmegaConf's own message names the key
         raise ValueError(f"{run_dir / 'config.yaml'}: {error}") from error
-    saved_experiment = str(OmegaConf.select(saved, "experiment.name", default="none"))
+    saved_experiment = str(OmegaConf.select(saved, "experiment.name",
+                                            default=app_config.ORDINARY_RUN))
     if out.experiment.name != saved_experiment:
         raise ValueError(f"{run_dir} holds an experiment={saved_experiment} run, and this "
                          f"command asks for experiment={out.experiment.name}; nothing was "

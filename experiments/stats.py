@@ -52,6 +52,7 @@ import argparse
 from pathlib import Path
 
 from experiments import outputs
+from experiments.registry import STATS
 from experiments.statistics import (
     BOOTSTRAP,
     JUMP,
@@ -100,8 +101,8 @@ from experiments.stats_run import (
 )
 
 __all__ = [
-    "BOOTSTRAP", "EXPERIMENTS", "JUMP", "KEEP", "MATERIAL_CHANGE", "MATERIAL_PREFIX",
-    "MILESTONES", "REPLAYS", "TRAJECTORY_STEPS", "add_replays", "add_run_replay",
+    "BOOTSTRAP", "JUMP", "KEEP", "MATERIAL_CHANGE", "MATERIAL_PREFIX",
+    "MILESTONES", "REPLAYS", "STATS", "TRAJECTORY_STEPS", "add_replays", "add_run_replay",
     "add_run_trajectory", "best_trajectory", "bootstrap_interval", "dev_iterations",
     "dev_iterations_report", "dev_trajectory", "dev_trajectory_report", "jump_sources", "main",
     "material_report", "material_transitions", "paired", "past_the_limit", "plot_dev_iterations",
@@ -111,44 +112,40 @@ __all__ = [
 ]
 
 
-# experiment: (collect the sweep, its report, its plot)
-EXPERIMENTS = {
-    "run": (single_run, run_report, plot_run),
-    "resolution_scaling": (resolution_scaling, resolution_scaling_report,
-                           plot_resolution_scaling),
-    "dev_iterations": (dev_iterations, dev_iterations_report, plot_dev_iterations),
-    "dev_trajectory": (dev_trajectory, dev_trajectory_report, plot_dev_trajectory),
-}
+def _which(option: str) -> list[str]:
+    """The names whose `Stats` has `option` (`replay`, `trajectory`)."""
+    return [name for name, entry in STATS.items() if getattr(entry, option) is not None]
+
+
+def _option_help(option: str) -> str:
+    return "; ".join(f"{name}: {getattr(STATS[name], f'{option}_help')}"
+                     for name in _which(option))
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("experiment", choices=sorted(EXPERIMENTS))
+    parser.add_argument("experiment", choices=sorted(STATS))
     parser.add_argument("sweep_dir", type=Path)
     parser.add_argument("--replay", type=int, metavar="K", default=None,
-                        help="resolution_scaling: also replay every sub-run's best alone at 1x "
-                             "and K x its substeps (resumable); run: the last generation's best")
-    parser.add_argument("--trajectory", action="store_true",
-                        help="run: also roll the last generation's best out over its horizon, "
-                             "with and without its muscles, and plot its distance over time")
+                        help=_option_help("replay"))
+    parser.add_argument("--trajectory", action="store_true", help=_option_help("trajectory"))
     args = parser.parse_args(argv)
-    if args.trajectory and args.experiment != "run":
-        parser.error(f"--trajectory is for run, not {args.experiment}")
-    if args.replay is not None and args.experiment not in ("resolution_scaling", "run"):
-        parser.error(f"--replay is for resolution_scaling and run, not {args.experiment}")
-    collect, report_of, plot = EXPERIMENTS[args.experiment]
-    data = collect(args.sweep_dir)
+    entry = STATS[args.experiment]
+    if args.trajectory and entry.trajectory is None:
+        parser.error(f"--trajectory is for {' and '.join(_which('trajectory'))}, not "
+                     f"{args.experiment}")
+    if args.replay is not None and entry.replay is None:
+        parser.error(f"--replay is for {' and '.join(_which('replay'))}, not {args.experiment}")
+    data = entry.collect(args.sweep_dir)
     if not data["seeds"]:
         raise SystemExit(f"{args.sweep_dir}: no seed has every sub-run complete yet")
-    if args.replay is not None and args.experiment == "run":
-        data = add_run_replay(data, args.replay)
-    elif args.replay is not None:
-        data = add_replays(data, args.sweep_dir, args.replay)
+    if args.replay is not None:
+        data = entry.replay(data, args.sweep_dir, args.replay)
     if args.trajectory:
-        data = add_run_trajectory(data)
-    report = report_of(data)
+        data = entry.trajectory(data)
+    report = entry.report(data)
     outputs.write_text(args.sweep_dir / f"{args.experiment}_stats.md", report)
-    plot(data, args.sweep_dir / f"{args.experiment}_stats.png")
+    entry.plot(data, args.sweep_dir / f"{args.experiment}_stats.png")
     print(report)
 
 

@@ -31,8 +31,8 @@ from experiments.statistics import (
 from softjax.coevo import fitness
 
 __all__ = ["MILESTONES", "TRAJECTORY_STEPS", "add_run_replay", "add_run_trajectory",
-           "best_trajectory", "plot_run", "plot_run_trajectory", "run_report", "single_run",
-           "trajectory_report"]
+           "best_trajectory", "plot_run", "plot_run_trajectory", "replay_last", "run_report",
+           "single_run", "trajectory_report"]
 
 MILESTONES = (1, 10, 25, 50, 75, 100)  # generations whose best `run_report` lists
 
@@ -69,6 +69,12 @@ def add_run_replay(data: dict, factor: int, replay=replay_best) -> dict:
     best = data["last_best"]
     return {**data, "replay": replay(data["run"], factor, best), "replay_factor": factor,
             "replay_generation": best["generation"]}
+
+
+def replay_last(data: dict, run_dir, factor: int) -> dict:
+    """`add_run_replay` as `--replay K` calls it (`experiments.registry.Stats.replay`: the
+    folder is the run's own, already in `data`)."""
+    return add_run_replay(data, factor)
 
 
 def best_trajectory(run: Path, best: dict) -> dict:

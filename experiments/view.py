@@ -37,8 +37,8 @@ def rebuild(run_dir, generations: int = 6) -> dict:
             raise FileNotFoundError(f"{run_dir / need} not found: RUN_DIR must be the folder "
                                     f"of a finished run (it holds config.yaml and best/)")
     cfg = OmegaConf.load(run_dir / "config.yaml")
-    experiment = OmegaConf.select(cfg, "experiment.name", default="none")
-    if experiment != "none":
+    experiment = OmegaConf.select(cfg, "experiment.name", default=app_config.ORDINARY_RUN)
+    if experiment != app_config.ORDINARY_RUN:
         raise ValueError(f"{run_dir} is the {experiment!r} reproduction; give one of its "
                          f"runs instead (its runs/<label>/ folders)")
     name = cfg.scheme.name
