@@ -36,6 +36,10 @@ from experiments import robots
 from softjax import physics
 from softjax.coevo import SCHEMES, developmental, gait_material, gait_muscle
 
+__all__ = ["PERTURBATION", "REPLAY_FACTORS", "SLOW_TEST_RUNS", "at_substeps", "calibrate",
+           "ensemble", "ensemble_row", "main", "parse_setting", "perturbed", "slow_test_config",
+           "table_row"]
+
 REPLAY_FACTORS = (2, 4)  # replays at these multiples of the setting's substeps
 PERTURBATION = 1e-6  # m: the size of the ensemble's changes of the body's vertices
 

@@ -24,6 +24,9 @@ import orbax.checkpoint as ocp
 
 from experiments import config as app_config
 
+__all__ = ["Checkpointer", "CorruptCheckpoint", "GracefulStop", "IncompatibleCheckpoint",
+           "abstract_state", "experiment_of", "find_resumable", "holds_checkpoint"]
+
 log = logging.getLogger(__name__)
 
 

@@ -38,6 +38,12 @@ from softjax import physics
 from softjax.coevo import SCHEMES
 from softjax.coevo.schedules import RESOLUTIONS
 
+__all__ = ["ADDED_FIELDS", "AppConfig", "CheckpointConf", "DevicesConf", "ExperimentConf",
+           "MeshConf", "ORDINARY_RUN", "PresetConf", "ProgressConf", "RenderConf", "Resolution",
+           "SCHEME_CONFS", "SimConf", "TABLE1_GRID", "config_dict", "fingerprint",
+           "fingerprint_differences", "library_config", "mesh_values", "register", "run_group",
+           "scheme_sim"]
+
 Resolution = enum.Enum("Resolution", {name: name for name in RESOLUTIONS})
 """The caterpillar's mesh resolutions as an enum, so that Hydra rejects a misspelt one."""
 

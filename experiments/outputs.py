@@ -30,6 +30,10 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 from softjax import physics  # noqa: E402
 from softjax.coevo import SCHEMES  # noqa: E402
 
+__all__ = ["BestLog", "EXTRA_PLOTS", "MetricsLog", "WALL_CLOCK_FIELDS", "append_row", "genome_text",
+           "length_unit", "metrics_row", "plot_curves", "plot_fitness", "plot_materials",
+           "read_rows", "write_json", "write_text"]
+
 # Columns that hold wall-clock time: they differ between two runs of the same seed.
 WALL_CLOCK_FIELDS = ("wall_seconds", "elapsed_seconds", "evals_per_second")
 

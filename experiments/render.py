@@ -25,6 +25,9 @@ from PIL import Image, ImageDraw, ImageFont
 from softjax import mesh as meshlib
 from softjax import physics
 
+__all__ = ["GENERATIONS_VIEWER", "VIEWER", "export_settings", "muscle_activity", "pick_generations",
+           "render_gif", "robot_clip", "save_paraview", "travel_direction", "write_viewers"]
+
 _ELEVATION = np.deg2rad(20.0)
 _LIGHT = np.array([0.3, -0.5, 0.8])
 _BODY = np.array([90, 140, 200], float)

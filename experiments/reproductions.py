@@ -35,6 +35,9 @@ from experiments import config as app_config
 from experiments import outputs
 from experiments.records import RunRecords
 
+__all__ = ["compute_seconds", "dev_iterations", "dev_trajectory", "parse_grid",
+           "resolution_scaling", "stage_fitness"]
+
 log = logging.getLogger("experiments")
 
 

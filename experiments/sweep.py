@@ -14,6 +14,8 @@ from pathlib import Path
 
 from hydra.experimental.callback import Callback
 
+__all__ = ["COLUMNS", "SweepSummary", "summarise"]
+
 log = logging.getLogger("experiments")
 
 COLUMNS = ("job", "overrides", "scheme", "seed", "status", "best_fitness",

@@ -33,6 +33,10 @@ from experiments.statistics import bootstrap_interval
 from softjax import mesh as meshlib
 from softjax.coevo import SCHEMES, gait_muscle
 
+__all__ = ["DRAWS", "EDGES", "OPPOSED_DEGREES", "OPPOSED_RADIUS", "RANDOM_LAYOUTS", "active",
+           "evolve", "main", "one_sided_p", "opposed_pairs", "plot", "random_layouts", "report",
+           "sim_summary"]
+
 RANDOM_LAYOUTS = 2000
 DRAWS = 20_000
 

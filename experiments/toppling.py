@@ -36,6 +36,9 @@ from experiments import outputs, robots
 from experiments.calibration import slow_test_config
 from softjax.coevo import SCHEMES, developmental, fitness
 
+__all__ = ["FILTERS", "FLIP_DEGREES", "RECORD_EVERY", "TOPPLE_DEGREES", "evolve", "main", "report",
+           "same_setting", "tilt_degrees"]
+
 TOPPLE_DEGREES = 45.0
 FLIP_DEGREES = 90.0  # tipped past its side: turned over
 RECORD_EVERY = 10

@@ -16,6 +16,8 @@ import logging
 import sys
 from pathlib import Path
 
+__all__ = ["main", "rebuild"]
+
 log = logging.getLogger("experiments")
 
 
