@@ -1,6 +1,7 @@
-"""The experiments' statistics (experiments.stats, .symmetry, .toppling, .calibration's
-ensembles) that RESULTS.md quotes, checked on numbers whose answer is known and on a sweep
-folder laid out as the app writes one."""
+"""The experiments' statistics (experiments.stats, which names those of .statistics and the
+.stats_<experiment> reports; .symmetry, .toppling, .calibration's ensembles) that RESULTS.md
+quotes, checked on numbers whose answer is known and on a sweep folder laid out as the app
+writes one."""
 
 import itertools
 import json
