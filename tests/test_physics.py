@@ -435,7 +435,8 @@ def test_population_in_batches_equals_one_batch():
     v0 = jnp.zeros((n, 3)).at[:, 0].set(values)
     run = jax.jit(lambda b: physics.simulate_population(
         mesh, mats, 40, muscles=muscles, initial_velocity=v0, record_every=10,
-        config=physics.SimConfig(muscle_model="force", muscle_force=3.0), batch_size=b), static_argnums=0)
+        config=physics.SimConfig(muscle_model="force", muscle_force=3.0), batch_size=b),
+        static_argnums=0)
     whole, batched = run(n), run(4)
     for name in ("centroid", "positions", "velocities", "frames"):
         a, b = getattr(whole, name), getattr(batched, name)
@@ -838,8 +839,9 @@ def test_a_patch_smaller_than_the_mesh_spacing_is_the_point_muscle_and_keeps_mom
     x = None
     accel = {}
     for radius in (0.0, 0.01, 0.05):
-        model, state = layout.init(body, physics.Material(), muscles,
-                                   config=physics.SimConfig(muscle_model="force", muscle_radius=radius))
+        model, state = layout.init(
+            body, physics.Material(), muscles,
+            config=physics.SimConfig(muscle_model="force", muscle_radius=radius))
         x = state.positions + 0.003 * jnp.sin(jnp.arange(state.positions.size)).reshape(
             state.positions.shape)  # a deformed pose, so the pull's lines are not the rest's
         accel[radius] = np.asarray(actuation.muscle_accelerations(model, x, 3.0))
