@@ -11,6 +11,10 @@
   grammar from 1 to `trajectory_iterations` iterations, normalised by the fitness at the
   iteration limit; writes `trajectory.csv`, `trajectory.json` and `trajectory.png`.
 
+Each is an entry of `experiments.registry.EXPERIMENTS` (the scheme it evolves, which the
+entry checks before running it, its run function here and its statistics over seeds); the
+app starts them through it.
+
 Sub-runs live in `<run>/runs/<label>/` with the outputs of an ordinary run (metrics, plots,
 summary, checkpoints), so `resume=true` continues an interrupted reproduction: finished
 sub-runs are kept, the interrupted one resumes, and every sub-run's checkpoint is checked
@@ -29,26 +33,12 @@ from omegaconf import DictConfig, OmegaConf
 
 from experiments import config as app_config
 from experiments import outputs
+from experiments.records import RunRecords
+
+__all__ = ["compute_seconds", "dev_iterations", "dev_trajectory", "parse_grid",
+           "resolution_scaling", "stage_fitness"]
 
 log = logging.getLogger("experiments")
-
-
-def run(cfg: DictConfig, run_dir: Path):
-    """Run the reproduction `cfg.experiment.name`; returns its headline number (or None)."""
-    name = cfg.experiment.name
-    if name == "resolution_scaling":
-        return resolution_scaling(cfg, run_dir)
-    if name == "dev_iterations":
-        return dev_iterations(cfg, run_dir)
-    if name == "dev_trajectory":
-        return dev_trajectory(cfg, run_dir)
-    raise ValueError(f"experiment.name={name!r} is not one of {app_config.EXPERIMENTS[1:]}")
-
-
-def _require_scheme(cfg: DictConfig, scheme: str):
-    if cfg.scheme.name != scheme:
-        raise ValueError(f"experiment={cfg.experiment.name} runs scheme={scheme}, got "
-                         f"scheme={cfg.scheme.name}")
 
 
 def _sub_jobs(cfg: DictConfig, run_dir: Path, variants: dict):
@@ -65,16 +55,17 @@ def _sub_jobs(cfg: DictConfig, run_dir: Path, variants: dict):
     return jobs
 
 
-def _run_all(cfg: DictConfig, run_dir: Path, jobs) -> dict:
+def _run_all(cfg: DictConfig, run_dir: Path, jobs, records: RunRecords | None) -> dict:
     """Run the sub-runs in order (resuming and skipping finished ones); summaries by label.
 
     Every sub-run is prepared first (its checkpoint, if any, checked against the config), so
     an incompatible one stops the reproduction before anything is written.
     """
-    from experiments.runner import evolve, prepare, write_run_config
+    from experiments.runner import evolve, prepare
 
+    records = RunRecords() if records is None else records
     prepared = {job.label: prepare(job, cfg.resume) for job in jobs}
-    write_run_config(cfg, run_dir, log_here=True)
+    records.write_config(cfg, run_dir, log_here=True)
     summaries = {}
     for job in jobs:
         done = _finished(job)
@@ -82,7 +73,7 @@ def _run_all(cfg: DictConfig, run_dir: Path, jobs) -> dict:
             log.info("[%s] already complete, kept", job.label)
             summaries[job.label] = done
             continue
-        write_run_config(job.app, job.run_dir)
+        records.write_config(job.app, job.run_dir)
         summary = evolve(job, cfg.resume, prepared[job.label])
         summaries[job.label] = summary
         if summary["status"] != "complete":
@@ -150,16 +141,16 @@ def parse_grid(grid) -> list[tuple[str, int]]:
     return cells
 
 
-def resolution_scaling(cfg: DictConfig, run_dir: Path):
-    _require_scheme(cfg, "gait_material")
+def resolution_scaling(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
+    """Table 1: a run per `experiment.grid` cell; `resolution_scaling.md` and `.png`."""
     cells = parse_grid(cfg.experiment.grid)
     variants = {f"{end}_{k}": {"mesh": {"resolution": end, "switches": k}} for end, k in cells}
     jobs = _sub_jobs(cfg, run_dir, variants)
-    summaries = _run_all(cfg, run_dir, jobs)
+    summaries = _run_all(cfg, run_dir, jobs, records)
     lines = [
         "# Resolution scaling (Table 1)",
         "",
-        f"gait_material, preset {cfg.preset.name}: population {jobs[0].config.population}, "
+        f"{cfg.scheme.name}, preset {cfg.preset.name}: population {jobs[0].config.population}, "
         f"{jobs[0].config.generations} generations, {jobs[0].config.steps} steps, switches "
         f"every {jobs[0].config.resolution_every} generations, seed {cfg.seed}. Fitness: best "
         f"over the run, and of the last generation (m; they differ when a switch lowers it). Wall "
@@ -179,25 +170,25 @@ def resolution_scaling(cfg: DictConfig, run_dir: Path):
         lines += ["", "(interrupted: rows missing; resume=true completes it)"]
     (run_dir / "resolution_scaling.md").write_text("\n".join(lines) + "\n")
     outputs.plot_curves(_curves(summaries, run_dir), run_dir / "resolution_scaling.png",
-                        "gait_material: best fitness per generation (end mesh_switches)")
+                        f"{cfg.scheme.name}: best fitness per generation (end mesh_switches)")
     log.info("wrote %s", run_dir / "resolution_scaling.md")
     return None
 
 
 # -------------------------------------------------------------------- Fig. 14
-def dev_iterations(cfg: DictConfig, run_dir: Path):
-    _require_scheme(cfg, "developmental")
+def dev_iterations(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
+    """Fig. 14: a run per `experiment.iterations` count; `dev_iterations.md` and `.png`."""
     counts = [int(n) for n in cfg.experiment.iterations]
     if not counts or any(n < 1 for n in counts):
         raise ValueError(f"experiment.iterations must be positive ints, got {counts}")
     variants = {f"iterations_{n}": {"scheme": {"iterations": n}} for n in counts}
     jobs = _sub_jobs(cfg, run_dir, variants)
-    summaries = _run_all(cfg, run_dir, jobs)
+    summaries = _run_all(cfg, run_dir, jobs, records)
     c = jobs[0].config
     lines = [
         "# Developmental fitness against growth iterations (Fig. 14)",
         "",
-        f"developmental, preset {cfg.preset.name}: population {c.population}, "
+        f"{cfg.scheme.name}, preset {cfg.preset.name}: population {c.population}, "
         f"{c.generations} generations, {c.steps} steps, max_tets {c.max_tets}, seed "
         f"{cfg.seed}. Fitness in m; tets and overflow of the last generation's population.",
         "",
@@ -222,7 +213,7 @@ def dev_iterations(cfg: DictConfig, run_dir: Path):
     curves = {f"{n} iterations": v for n, v in zip(counts, _curves(summaries, run_dir).values(),
                                                      strict=False)}
     outputs.plot_curves(curves, run_dir / "dev_iterations.png",
-                        "developmental: best fitness per generation")
+                        f"{cfg.scheme.name}: best fitness per generation")
     log.info("wrote %s", run_dir / "dev_iterations.md")
     return None
 
@@ -256,10 +247,12 @@ def stage_fitness(genome, config, last: int, max_tets: int | None = None):
     return fitness, tets
 
 
-def dev_trajectory(cfg: DictConfig, run_dir: Path):
-    _require_scheme(cfg, "developmental")
-    from experiments.runner import Job, evolve, prepare, write_run_config
+def dev_trajectory(cfg: DictConfig, run_dir: Path, records: RunRecords | None = None):
+    """Fig. 17: one run (or `experiment.source_run`'s best), then the fitness of every stage
+    of its best grammar; `trajectory.csv`, `trajectory.json` and `trajectory.png`."""
+    from experiments.runner import Job, evolve, prepare
 
+    records = RunRecords() if records is None else records
     entry, config = app_config.library_config(cfg)
     if cfg.experiment.source_run:
         source = Path(cfg.experiment.source_run) / "summary.json"
@@ -276,22 +269,22 @@ def dev_trajectory(cfg: DictConfig, run_dir: Path):
             raise ValueError(f"experiment.source_run: {source} is a run with status "
                              f"{summary.get('status')!r}; its best grammar is taken only from "
                              f"a complete run")
-        if summary.get("scheme") != "developmental":
-            raise ValueError(f"{source} is a {summary.get('scheme')} run, not developmental")
-        current = app_config.fingerprint("developmental", config, cfg.seed, {})
+        if summary.get("scheme") != entry.name:
+            raise ValueError(f"{source} is a {summary.get('scheme')} run, not {entry.name}")
+        current = app_config.fingerprint(entry.name, config, cfg.seed, {})
         diffs = [d for d in app_config.fingerprint_differences(
-            {"scheme": "developmental", "seed": cfg.seed, "config": summary["config"],
+            {"scheme": entry.name, "seed": cfg.seed, "config": summary["config"],
              "state": {}}, current) if not d.startswith("seed")]
         if diffs:
             raise ValueError(f"experiment.source_run={cfg.experiment.source_run!r} was evolved "
                              f"with another config; evaluate its stages with the same one:\n  "
                              + "\n  ".join(diffs))
         best = summary["best"]
-        write_run_config(cfg, run_dir, log_here=True)
+        records.write_config(cfg, run_dir, log_here=True)
     else:
-        job = Job("developmental", entry, config, int(cfg.seed), run_dir, cfg)
+        job = Job(entry.name, entry, config, int(cfg.seed), run_dir, cfg)
         prepared = prepare(job, cfg.resume)
-        write_run_config(cfg, run_dir, log_here=True)
+        records.write_config(cfg, run_dir, log_here=True)
         summary = evolve(job, cfg.resume, prepared)
         if summary["status"] != "complete":
             return None

@@ -29,9 +29,13 @@ import numpy as np
 
 from experiments import outputs
 from experiments.calibration import slow_test_config
-from experiments.stats import bootstrap_interval
+from experiments.statistics import bootstrap_interval
 from softjax import mesh as meshlib
 from softjax.coevo import SCHEMES, gait_muscle
+
+__all__ = ["DRAWS", "EDGES", "OPPOSED_DEGREES", "OPPOSED_RADIUS", "RANDOM_LAYOUTS", "active",
+           "evolve", "main", "one_sided_p", "opposed_pairs", "plot", "random_layouts", "report",
+           "sim_summary"]
 
 RANDOM_LAYOUTS = 2000
 DRAWS = 20_000

@@ -435,7 +435,8 @@ def test_population_in_batches_equals_one_batch():
     v0 = jnp.zeros((n, 3)).at[:, 0].set(values)
     run = jax.jit(lambda b: physics.simulate_population(
         mesh, mats, 40, muscles=muscles, initial_velocity=v0, record_every=10,
-        config=physics.SimConfig(muscle_model="force", muscle_force=3.0), batch_size=b), static_argnums=0)
+        config=physics.SimConfig(muscle_model="force", muscle_force=3.0), batch_size=b),
+        static_argnums=0)
     whole, batched = run(n), run(4)
     for name in ("centroid", "positions", "velocities", "frames"):
         a, b = getattr(whole, name), getattr(batched, name)
