@@ -80,23 +80,23 @@ def test_resume_runs_with_the_run_folders_own_config(tmp_path):
 
 def test_resume_keeps_the_sim_its_checkpoint_ran_with(tmp_path):
     # config.yaml leaves the scheme's sim defaults null; a default changed since the run
-    # started (gait muscles got 2 cm patches on 2026-12-22) must not change the run, so a
+    # started (gait muscles became contractile) must not change the run, so a
     # resume takes them from the checkpoint; a field the checkpoint predates gets the value
     # that did what the run did; what the command line states still decides
     from experiments.checkpoint import Checkpointer
 
     folder = _saved_run(tmp_path / "x", "scheme=gait_muscle", "preset=smoke")
-    assert OmegaConf.load(folder / "config.yaml").sim.muscle_radius is None
-    assert schemes.GAIT_SIM.muscle_radius == 0.02
+    assert OmegaConf.load(folder / "config.yaml").sim.muscle_model is None
+    assert schemes.GAIT_SIM.muscle_model == "contract"
     ckpt = Checkpointer(folder / "checkpoints")
-    ran = {"substeps": 20, "viscosity": 0.25}  # written before muscle_radius existed
+    ran = {"substeps": 20, "viscosity": 0.25}  # written before muscle_model existed
     ckpt.save(3, {"generation": jnp.int32(3)},
               {"scheme": "gait_muscle", "seed": 0, "config": {"sim": ran}, "state": {}})
     ckpt.close()
     line = ["resume=true", f"run_dir={folder}"]
     cfg = resume.resumed_config(_compose(*line), folder, overrides=line)
-    assert (cfg.sim.substeps, cfg.sim.viscosity, cfg.sim.muscle_radius) == (20, 0.25, 0.0)
-    assert app_config.library_config(cfg)[1].sim.muscle_radius == 0.0
+    assert (cfg.sim.substeps, cfg.sim.viscosity, cfg.sim.muscle_model) == (20, 0.25, "force")
+    assert app_config.library_config(cfg)[1].sim.muscle_model == "force"
     line = ["resume=true", f"run_dir={folder}", "sim.substeps=40"]
     cfg = resume.resumed_config(_compose(*line), folder, overrides=line)
     assert (cfg.sim.substeps, cfg.sim.viscosity) == (40, 0.25)
@@ -104,7 +104,7 @@ def test_resume_keeps_the_sim_its_checkpoint_ran_with(tmp_path):
     bare = _saved_run(tmp_path / "y", "scheme=gait_muscle", "preset=smoke")
     line = ["resume=true", f"run_dir={bare}"]
     cfg = resume.resumed_config(_compose(*line), bare, overrides=line)
-    assert app_config.library_config(cfg)[1].sim.muscle_radius == 0.02
+    assert app_config.library_config(cfg)[1].sim.muscle_model == "contract"
 
 
 def test_resume_refuses_another_kind_of_run(tmp_path):

@@ -259,9 +259,9 @@ def simulate_population(
 
 
 # Where the arrays one substep reads and writes (x, v and x before the substep, 3 x V x 3 x P
-# floats) outgrow a core's L2 cache (2 MiB here), throughput per tet falls, by 1.5-2x at 4x
-# the cache (bench/scaling.py, BENCHMARKS.md '## Scaling'). Larger populations run in batches
-# whose state stays under this budget, one after another.
+# floats) outgrow a core's L2 cache (1 MiB on the project's machine), throughput per tet
+# falls (`python -m bench.scaling` measures it). Larger populations run in batches whose
+# state stays under this budget, one after another.
 BATCH_STATE_BYTES = 1 << 20
 
 
