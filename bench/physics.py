@@ -82,6 +82,7 @@ def run_case(size: str, population: int, frames: int, repeats: int, substeps: in
     import numpy as np
 
     from softjax import physics
+    from softjax.physics import rollout as physics_rollout
 
     mesh, config, height = standard_scene(size, substeps)
     full = lambda v: jnp.full((population,), v, jnp.float32)
@@ -93,7 +94,7 @@ def run_case(size: str, population: int, frames: int, repeats: int, substeps: in
         return r.centroid[:, -1], r.positions[0], r.failed
 
     compile_s, run_s, (_, positions, failed) = time_jitted(rollout, material, repeats=repeats)
-    batch = physics.population_batch(mesh, population) if batch_size is None else batch_size
+    batch = physics_rollout.population_batch(mesh, population) if batch_size is None else batch_size
     z = np.asarray(positions)[:, 2]
     num_tets = int(mesh.num_tets)
     rest_volume = float(physics.volume(mesh))
@@ -188,7 +189,7 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--substeps", type=int, default=4)
     parser.add_argument("--batch-size", type=int, default=None,
-                        help="bodies simulated at once (default: physics.population_batch)")
+                        help="bodies simulated at once (default: physics.rollout.population_batch)")
     parser.add_argument("--output", default="BENCHMARKS.md")
     args = parser.parse_args(argv)
     if args.case:

@@ -5,9 +5,9 @@ onto friction-0.5 ground, graph-coloured Gauss-Seidel, 4 substeps a frame, float
 `physics.simulate_population`), each case in its own process:
 
 * tets: 100 to 10240 tets (box meshes 5x2x2 ... 32x8x8) at a population of 40, in the
-  batches `physics.population_batch` picks (the batch column);
+  batches `physics.rollout.population_batch` picks (the batch column);
 * population: 1 to 640 bodies of the 16x4x4 block (1280 tets), and of the 8x2x2 block, in one
-  batch, and where `physics.population_batch` splits the population, also in its batches.
+  batch, and where `physics.rollout.population_batch` splits the population, also in its batches.
 
 Each case simulates enough frames for about `--work` tet-frames (at least 10, at most 300),
 so every case runs for seconds, not minutes; run time is the median of `--repeats` calls after
@@ -125,7 +125,7 @@ def main(argv=None) -> None:
         tet_rows.append(run(size, 40, args.work, args.repeats, args.substeps))
         print(table(tet_rows).splitlines()[-1], flush=True)
     from bench.physics import standard_scene
-    from softjax import physics
+    from softjax.physics import rollout as physics_rollout
 
     for size in POP_MESHES:
         mesh = standard_scene(size, args.substeps)[0]
@@ -133,7 +133,7 @@ def main(argv=None) -> None:
             pop_rows.append(run(size, population, args.work, args.repeats, args.substeps,
                                 batch_size=population))
             print(table(pop_rows).splitlines()[-1], flush=True)
-            if physics.population_batch(mesh, population) < population:  # and as batched
+            if physics_rollout.population_batch(mesh, population) < population:  # and as batched
                 pop_rows.append(run(size, population, args.work, args.repeats, args.substeps))
                 print(table(pop_rows).splitlines()[-1], flush=True)
     load1 = os.getloadavg()

@@ -12,6 +12,7 @@ import pytest
 from softjax import physics
 from softjax.mesh import translate
 from softjax.mesh.shapes import box
+from softjax.physics import rollout as physics_rollout
 from softjax.physics import solver, statics
 
 G = 9.81
@@ -451,10 +452,10 @@ def test_population_in_batches_equals_one_batch():
 def test_automatic_batches_keep_the_state_within_budget():
     mesh = block(16, 4, 4)
     per_body = 3 * mesh.vertices.shape[0] * 3 * 4
-    assert physics.population_batch(mesh, 40) == 40  # the standard scene runs as one batch
+    assert physics_rollout.population_batch(mesh, 40) == 40  # the standard scene runs as one batch
     for n in (160, 640, 1000):
-        b = physics.population_batch(mesh, n)
-        assert b % 8 == 0 and b * per_body <= physics.BATCH_STATE_BYTES
+        b = physics_rollout.population_batch(mesh, n)
+        assert b % 8 == 0 and b * per_body <= physics_rollout.BATCH_STATE_BYTES
         assert -(-n // b) * b - n < 8 * -(-n // b)  # padding below 8 bodies per batch
     with pytest.raises(ValueError, match="batch_size must be a positive int"):
         physics.simulate_population(mesh, physics.Material(), 1, num_bodies=2, batch_size=0)

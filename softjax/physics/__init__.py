@@ -29,13 +29,7 @@ from softjax.physics.actuation import smooth_square_wave, square_wave
 from softjax.physics.material import moduli, young_modulus
 from softjax.physics.model import centroid, init, volume
 from softjax.physics.packing import disjoint_union, pack_bodies, packed_size
-from softjax.physics.rollout import (
-    BATCH_STATE_BYTES,
-    population_batch,
-    simulate,
-    simulate_bodies,
-    simulate_population,
-)
+from softjax.physics.rollout import simulate, simulate_bodies, simulate_population
 from softjax.physics.solver import step
 from softjax.physics.types import (
     MATERIAL_BOUNDS,
@@ -51,9 +45,9 @@ from softjax.physics.types import (
 )
 
 __all__ = [
-    "BATCH_STATE_BYTES", "MATERIAL_BOUNDS", "MUSCLE_MODELS", "SOLVERS", "Material", "Model",
-    "Muscles", "Rollout", "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union",
-    "init", "moduli", "pack_bodies", "packed_size", "population_batch", "presets", "simulate",
-    "simulate_bodies", "simulate_population", "smooth_square_wave", "square_wave", "step",
-    "volume", "young_modulus",
+    "MATERIAL_BOUNDS", "MUSCLE_MODELS", "SOLVERS", "Material", "Model", "Muscles", "Rollout",
+    "SimConfig", "SimState", "StiffnessCycle", "centroid", "disjoint_union", "init", "moduli",
+    "pack_bodies", "packed_size", "presets", "simulate", "simulate_bodies",
+    "simulate_population", "smooth_square_wave", "square_wave", "step", "volume",
+    "young_modulus",
 ]
