@@ -30,7 +30,8 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 from softjax import physics  # noqa: E402
 from softjax.coevo import SCHEMES  # noqa: E402
 
-__all__ = ["BestLog", "EXTRA_PLOTS", "MetricsLog", "WALL_CLOCK_FIELDS", "append_row", "genome_text",
+__all__ = ["BestLog", "EXTRA_PLOTS", "MetricsLog", "WALL_CLOCK_FIELDS", "append_row", "fmt_fitness",
+           "genome_text",
            "length_unit", "metrics_row", "plot_curves", "plot_fitness", "plot_materials",
            "read_rows", "write_json", "write_text"]
 
@@ -232,7 +233,7 @@ def genome_text(best: dict) -> str:
     The header lines start with `#`, so `lsystem.parse` reads a grammar's file as it is.
     `best["generation"]` counts from 1 (the generation that produced it)."""
     head = (f"# {best['scheme']}: best of generation {best['generation']}, fitness "
-            f"{_fmt(best['fitness'])} m")
+            f"{fmt_fitness(best['fitness'])} m")
     if "rules" in best:  # a grammar
         return f"{head}, {best['iterations']} growth iterations\n\n{best['rules']}\n"
     lines = [head + f", mesh {best['resolution']}"]
@@ -247,8 +248,9 @@ def genome_text(best: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _fmt(x):
-    return "failed" if x is None or not math.isfinite(x) else f"{x:.5f}"
+def fmt_fitness(x, digits: int = 5) -> str:
+    """A fitness as text: `digits` decimals, or "failed" for a missing or non-finite one."""
+    return "failed" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
 # -------------------------------------------------------------------- plots

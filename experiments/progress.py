@@ -7,9 +7,10 @@ Both show the generation, the best fitness, evaluations per second and the ETA;
 from __future__ import annotations
 
 import logging
-import math
 import sys
 import time
+
+from experiments.outputs import fmt_fitness
 
 __all__ = ["Progress"]
 
@@ -40,7 +41,7 @@ class Progress:
         now = time.perf_counter()
         if self.first_done is None:
             self.first_done = (done, now)
-        best = _fmt(row.get("best"))
+        best = fmt_fitness(row.get("best"))
         rate = row.get("evals_per_second")
         if self.bar is not None:
             self.bar.set_postfix_str(f"best {best} m, {rate or 0:.1f} evals/s", refresh=False)
@@ -53,15 +54,11 @@ class Progress:
             eta = _duration(per_gen * (self.total - done))
         log.info("%sgeneration %d/%d  best %s m  mean %s m  %.1f evals/s  eta %s",
                  f"[{self.label}] " if self.label else "", done, self.total, best,
-                 _fmt(row.get("mean")), rate or 0.0, eta)
+                 fmt_fitness(row.get("mean")), rate or 0.0, eta)
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
-
-
-def _fmt(x) -> str:
-    return "failed" if x is None or not math.isfinite(x) else f"{x:.5f}"
 
 
 def _duration(seconds: float) -> str:

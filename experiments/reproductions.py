@@ -121,7 +121,7 @@ def _curves(summaries: dict, run_dir: Path, key: str = "best") -> dict:
 
 
 def _fmt(x, digits=4) -> str:
-    return "failed" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+    return outputs.fmt_fitness(x, digits)
 
 
 # -------------------------------------------------------------------- Table 1
