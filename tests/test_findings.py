@@ -1,10 +1,9 @@
-"""RESULTS.md's findings of Table 1 (with Figs. 9-11) and of the developmental scheme
-(Figs. 14 and 17, toppling), asserted as statistics over seeds (all `-m slow`).
+"""RESULTS.md's findings of the developmental scheme (Figs. 14 and 17, toppling), asserted
+as statistics over seeds (all `-m slow`).
 
 Each test reruns the experiment RESULTS.md quotes, at its scale and through the same code
-(the Hydra app for Table 1 and Figs. 14 and 17, `experiments.toppling` for toppling), and
-asserts
-the finding as RESULTS states it over seeds, not one seed's number. Runs go to pytest's
+(the Hydra app for Figs. 14 and 17, `experiments.toppling` for toppling), and asserts the
+finding as RESULTS states it over seeds, not one seed's number. Runs go to pytest's
 temporary folders; nothing here writes docs.
 """
 
