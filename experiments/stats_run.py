@@ -152,14 +152,21 @@ def plot_run_trajectory(data: dict, path) -> None:
 
 
 def run_report(data: dict) -> str:
+    from omegaconf import OmegaConf
+
+    from experiments import config as app_config
+
     config, rows = data["config"], data["rows"]
-    scheme, sim = config["scheme"], config["sim"]
-    done, planned = rows[-1]["generation"], scheme["generations"]
+    scheme = config["scheme"]
+    entry, library = app_config.library_config(OmegaConf.create(config))
+    sim = {"substeps": library.sim.substeps}  # the run's own, where config.yaml left it null
+    done, planned = rows[-1]["generation"], entry.num_generations(library)
     best = {int(r["generation"]): r["best"] for r in rows}
     state = "complete" if data["complete"] else f"running: {done} of {planned} generations"
     lines = [f"# {scheme['name']}, one run ({state})", "",
              f"`{data['run']}`: preset {config['preset']['name']}, mesh "
-             f"{config['mesh']['resolution']}, seed {config['seed']}; population "
+             f"{config['mesh']['resolution'] or 'the scheme default'}, seed {config['seed']}; "
+             f"population "
              f"{scheme['population']}, {planned} generations, {scheme['steps']} steps, "
              f"{sim['substeps']} substeps.", "",
              "| generation | " + " | ".join(str(g) for g in MILESTONES if g in best) + " |",
