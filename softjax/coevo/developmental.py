@@ -240,10 +240,10 @@ def stage_iterations(iterations, stages: int):
 
 # The tet colour table of a grown body holds `GROWN_TET_SLACK * max_tets` slots (the solver's
 # cost per pass follows the table, padding included), less than a jit colouring's default
-# (`colouring.TET_SLACK`, 1.8, sized for voxel meshes). Measured on 32 random genomes each
-# (2026-12-22): grown into 64, 96 and 512 tets all colour completely from 1.3 on; into 4096, 10
-# of 32 miss rows at 1.4 against 9 at 1.8, those bodies having vertices in 51-296 tets, which
-# no width fixes (their missed rows take the hybrid's Jacobi pass).
+# (`colouring.TET_SLACK`, 1.8, sized for voxel meshes): random genomes grown into 64 to 512
+# tets colour completely from 1.3 on, and the few that miss rows in larger capacities have
+# vertices in more tets than any width fixes (their missed rows take the hybrid's Jacobi
+# pass; docs/physics.md, "Every body runs Gauss-Seidel").
 GROWN_TET_SLACK = 1.4
 
 
