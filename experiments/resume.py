@@ -18,6 +18,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from experiments import config as app_config
 
 __all__ = ["command_line_overrides", "hydra_output_dir", "resolve_run_dir", "resumed_config",
+           "run_config",
            "run_group", "saved_config"]
 
 log = logging.getLogger("experiments")
@@ -212,6 +213,29 @@ def _pin_sim_defaults(merged: dict, run_dir: Path, stated: set[str]) -> None:
             sim[key] = pinned[key]
         elif f"sim.{key}" in app_config.ADDED_FIELDS:
             sim[key] = app_config.ADDED_FIELDS[f"sim.{key}"]
+    # a field added after the run's config.yaml was written is not in it at all
+    for added, value in app_config.ADDED_FIELDS.items():
+        key = added.removeprefix("sim.")
+        if added.startswith("sim.") and key not in sim and key not in pinned \
+                and added not in stated:
+            sim[key] = value
+
+
+def run_config(run_dir: Path) -> DictConfig:
+    """A finished or stopped run's `config.yaml` with its null `sim.*` (the scheme's defaults
+    when it started) pinned as a resume pins them (`_pin_sim_defaults`): what its replays,
+    viewers and reports must simulate, so that a default changed since does not change the
+    robot they show.
+
+    Raises:
+        FileNotFoundError: `run_dir` has no `config.yaml`.
+    """
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} has no config.yaml: not a run folder")
+    merged = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    _pin_sim_defaults(merged, Path(run_dir), set())
+    return OmegaConf.create(merged)
 
 
 def _set_path(tree: dict, dotted: str, value) -> None:

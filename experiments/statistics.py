@@ -209,12 +209,10 @@ def check_factor(factor) -> None:
 def run_robot(run: Path, best: dict | None):
     """The robot of `best` (a row of `run`'s `generations.jsonl`; None: the finished run's
     `best/best.json`) at `run`'s own config."""
-    from omegaconf import OmegaConf
-
     from experiments import config as app_config
-    from experiments import robots
+    from experiments import resume, robots
 
-    entry, library = app_config.library_config(OmegaConf.load(run / "config.yaml"))
+    entry, library = app_config.library_config(resume.run_config(run))
     if best is None:
         best = json.loads((run / "best" / "best.json").read_text())
     return robots.best_robot(entry.name, best, library)

@@ -31,14 +31,14 @@ def rebuild(run_dir, generations: int = 6) -> dict:
     from omegaconf import OmegaConf
 
     from experiments import config as app_config
-    from experiments import outputs, render, robots
+    from experiments import outputs, render, resume, robots
 
     run_dir = Path(run_dir)
     for need in ("config.yaml", "best/best.json"):
         if not (run_dir / need).is_file():
             raise FileNotFoundError(f"{run_dir / need} not found: RUN_DIR must be the folder "
                                     f"of a finished run (it holds config.yaml and best/)")
-    cfg = OmegaConf.load(run_dir / "config.yaml")
+    cfg = resume.run_config(run_dir)  # a null sim.* as the run had it, not today's default
     experiment = OmegaConf.select(cfg, "experiment.name", default=app_config.ORDINARY_RUN)
     if experiment != app_config.ORDINARY_RUN:
         raise ValueError(f"{run_dir} is the {experiment!r} reproduction; give one of its "

@@ -107,6 +107,25 @@ def test_resume_keeps_the_sim_its_checkpoint_ran_with(tmp_path):
     assert app_config.library_config(cfg)[1].sim.muscle_model == "contract"
 
 
+def test_a_run_older_than_a_sim_field_is_replayed_as_it_ran(tmp_path):
+    # a run whose config.yaml and checkpoint predate `sim.muscle_model` ran force muscles:
+    # its replays, viewers and reports (`resume.run_config`) simulate those, not today's
+    # contractile default
+    from experiments.checkpoint import Checkpointer
+
+    folder = _saved_run(tmp_path / "old", "scheme=gait_muscle", "preset=smoke")
+    saved = OmegaConf.load(folder / "config.yaml")
+    del saved.sim["muscle_model"]
+    OmegaConf.save(saved, folder / "config.yaml")
+    ckpt = Checkpointer(folder / "checkpoints")
+    ckpt.save(1, {"generation": jnp.int32(1)},
+              {"scheme": "gait_muscle", "seed": 0, "config": {"sim": {"substeps": 32}},
+               "state": {}})
+    ckpt.close()
+    library = app_config.library_config(resume.run_config(folder))[1]
+    assert (library.sim.muscle_model, library.sim.substeps) == ("force", 32)
+
+
 def test_resume_refuses_another_kind_of_run(tmp_path):
     folder = _saved_run(tmp_path / "repro", "experiment=resolution_scaling", "preset=smoke")
     line = ["resume=true", f"run_dir={folder}"]
