@@ -158,9 +158,12 @@ def run_report(data: dict) -> str:
 
     config, rows = data["config"], data["rows"]
     scheme = config["scheme"]
-    entry, library = app_config.library_config(OmegaConf.create(config))
-    sim = {"substeps": library.sim.substeps}  # the run's own, where config.yaml left it null
-    done, planned = rows[-1]["generation"], entry.num_generations(library)
+    try:  # the run's own values, where config.yaml leaves them to the scheme
+        entry, library = app_config.library_config(OmegaConf.create(config))
+        planned, sim = entry.num_generations(library), {"substeps": library.sim.substeps}
+    except Exception:  # noqa: BLE001 -- a partial config.yaml: say what it holds
+        planned, sim = scheme.get("generations"), config.get("sim", {})
+    done = rows[-1]["generation"]
     best = {int(r["generation"]): r["best"] for r in rows}
     state = "complete" if data["complete"] else f"running: {done} of {planned} generations"
     lines = [f"# {scheme['name']}, one run ({state})", "",

@@ -17,9 +17,12 @@ Example:
     >>> body = mesh.caterpillar("low")
     >>> rollout = softjax.simulate(body, physics.Material(), 10)
     >>> grown = softjax.grow(softjax.lsystem.TABLE2, 3)
-    >>> config = softjax.coevo.SCHEMES["gait_muscle"].Config(population=4, generations_each=1,
-    ...                                                      switch_every=1, steps=20)
-    >>> state, history = softjax.evolve("gait_muscle", jax.random.key(0), config)
+    >>> config = softjax.coevo.SCHEMES["gait_muscle"].Config(population=8, generations_each=3,
+    ...                                                      switch_every=2, steps=150)
+    >>> state, history = softjax.evolve("gait_muscle", jax.random.key(0), config,
+    ...                                 num_generations=2)
+    >>> len(history)
+    2
 
 The sub-packages: `softjax.mesh` (meshes, muscles, colouring, STL), `softjax.physics` (the
 simulator and its presets), `softjax.lsystem` (growth into padded buffers),
