@@ -447,7 +447,7 @@ def test_random_genomes_jit_equals_reference(examples):
             assert_same(_one(grown, i), lsystem.grow_reference(genome, int(n), CAP))
             assert_closed(_one(grown, i))
         except AssertionError as error:
-            text = lsystem.format(genome)
+            text = lsystem.to_text(genome)
             raise AssertionError(f"member {i}, {n} iterations:\n{text}") from error
     for i in range(0, BATCH, 16):  # a few of them checked for validity in full, and printed
         assert_valid(_one(grown, i))
@@ -480,7 +480,7 @@ def test_the_reference_takes_nothing_from_the_code_it_checks():
 
 def test_changing_iterations_does_not_recompile():
     population = jax.vmap(lsystem.random_genome)(jax.random.split(jax.random.key(4), BATCH))
-    extended = lsystem.parse(lsystem.format(lsystem.TABLE2) + "\nseed -> [BADC]")
+    extended = lsystem.parse(lsystem.to_text(lsystem.TABLE2) + "\nseed -> [BADC]")
     grow(lsystem.TABLE2, 1, CAP)
     grow_population(population, 1, CAP)
     grow_each(population, jnp.ones(BATCH, jnp.int32), CAP)
@@ -511,7 +511,7 @@ def test_trajectory_holds_every_stage():
 
 def test_seed_labels_in_the_genome():
     # seed -> [AAAA]: all four seed faces grow, where the plain genome grows only face A
-    rules = lsystem.format(_genome(_rule(1, E, E, E)))
+    rules = lsystem.to_text(_genome(_rule(1, E, E, E)))
     seeded = lsystem.parse(rules + "\nseed -> [AAAA]")
     plain = grow(lsystem.parse(rules), 1, CAP)
     grown = grow(seeded, 1, CAP)
@@ -519,12 +519,12 @@ def test_seed_labels_in_the_genome():
     assert set(_labelled(grown).values()) == {E}  # every exposed face is a new one
     assert_same(grown, lsystem.grow_reference(seeded, 1, CAP))
     # the default labels written out give the plain growth
-    abcd = lsystem.parse(lsystem.format(lsystem.TABLE2) + "\nseed -> [ABCD]")
+    abcd = lsystem.parse(lsystem.to_text(lsystem.TABLE2) + "\nseed -> [ABCD]")
     plain4 = lsystem.grow_reference(lsystem.TABLE2, 4, CAP)
     assert_same(lsystem.grow_reference(abcd, 4, CAP), plain4)
     assert_same(grow(abcd, 4, CAP), grow(lsystem.TABLE2, 4, CAP))
     # seed -> [DDDD]: D relabels to itself, so nothing ever grows
-    dddd = lsystem.parse(lsystem.format(lsystem.TABLE2) + "\nseed -> [DDDD]")
+    dddd = lsystem.parse(lsystem.to_text(lsystem.TABLE2) + "\nseed -> [DDDD]")
     still = grow(dddd, 4, CAP)
     assert int(still.mesh.num_tets) == 1 and _labelled(still) == dict.fromkeys(SEED_FACES, D)
     assert_same(still, lsystem.grow_reference(dddd, 4, CAP))

@@ -52,7 +52,7 @@ def test_table2_is_the_papers_ruleset():
         _rule(1, 3, 1, 5), _rule(1, 0, 3, 5), _rule(1, 4, 3, 5), _rule(0, 3),
         _rule(1, 3, 2, 5), _rule(2, 3, 3, 3, 6), _rule(1, 3, 3, 6)], dtype=np.int32)
     np.testing.assert_array_equal(lsystem.TABLE2, expected)
-    assert lsystem.format(lsystem.TABLE2) == PAPER_TABLE2
+    assert lsystem.to_text(lsystem.TABLE2) == PAPER_TABLE2
     np.testing.assert_array_equal(lsystem.parse(PAPER_TABLE2), expected)
 
 
@@ -66,7 +66,7 @@ def test_parse_accepts_spacing_order_comments_and_blank_lines():
 @settings(max_examples=60, derandomize=True, deadline=None, database=None)
 @given(genomes())
 def test_format_parse_round_trip(genome):
-    text = lsystem.format(genome)
+    text = lsystem.to_text(genome)
     assert len(text.splitlines()) == 7
     np.testing.assert_array_equal(lsystem.parse(text), genome)
 
@@ -74,7 +74,7 @@ def test_format_parse_round_trip(genome):
 @settings(max_examples=30, derandomize=True, deadline=None, database=None)
 @given(st.integers(1, 26).flatmap(lambda k: genomes(num_labels=k, extended=True)))
 def test_extended_genome_round_trips_with_its_seed_line(genome):
-    text = lsystem.format(genome)
+    text = lsystem.to_text(genome)
     assert text.splitlines()[-1].startswith("seed -> [")
     np.testing.assert_array_equal(lsystem.parse(text), genome)
 
@@ -102,11 +102,11 @@ def test_malformed_text_names_the_line_and_the_expectation(text, problem):
 
 def test_format_rejects_invalid_genomes():
     with pytest.raises(ValueError, match="op 3"):
-        lsystem.format(np.array([_rule(3, 0)] * 5 + [_rule(0, 1)], np.int32))
+        lsystem.to_text(np.array([_rule(3, 0)] * 5 + [_rule(0, 1)], np.int32))
     with pytest.raises(ValueError, match="label 9"):
-        lsystem.format(np.array([_rule(1, 0, 9, 1)] + [_rule(0, 1)] * 6, np.int32))
+        lsystem.to_text(np.array([_rule(1, 0, 9, 1)] + [_rule(0, 1)] * 6, np.int32))
     with pytest.raises(ValueError, match="shape"):
-        lsystem.format(np.zeros((7, 4), np.int32))
+        lsystem.to_text(np.zeros((7, 4), np.int32))
 
 
 # -------------------------------------------------------------------- operators

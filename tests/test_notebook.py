@@ -42,7 +42,7 @@ def test_quickstart_notebook_runs_at_smoke_size(monkeypatch, tmp_path, compile_c
     assert _text(code[0]) == ""  # softjax is importable here: nothing installed
     everything = "\n".join(_text(c) for c in code)
     # The Table 2 grammar is printed as the paper writes it.
-    assert lsystem.format(lsystem.TABLE2) in everything
+    assert lsystem.to_text(lsystem.TABLE2) in everything
     # The evolved grammar it prints is a valid genome.
     evolved = _text(code[-2]).split("its grammar:\n", 1)[1]
     assert lsystem.parse(evolved).shape == (7, 5)

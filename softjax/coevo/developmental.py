@@ -384,7 +384,7 @@ def best(state: State, config: Config) -> dict:
         "fitness": float(state.grammar.best_fitness),
         "iterations": int(iterations_at(last, config)),
         "genome": genome.tolist(),
-        "rules": lsystem.format(genome),
+        "rules": lsystem.to_text(genome),
     }
 
 

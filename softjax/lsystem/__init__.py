@@ -15,10 +15,10 @@ from softjax.lsystem.genome import (  # noqa: F401
     check_genome,
     crossover,
     edit_distance,
-    format,
     mutate,
     parse,
     random_genome,
+    to_text,
 )
 from softjax.lsystem.growth import grow, trajectory  # noqa: F401
 from softjax.lsystem.reference import grow_reference  # noqa: F401

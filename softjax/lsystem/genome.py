@@ -174,7 +174,7 @@ def parse(text: str, num_labels: int | None = None) -> np.ndarray:
     return genome
 
 
-def format(genome) -> str:  # noqa: A001 - the public name the API asks for
+def to_text(genome) -> str:
     """The text form of a genome, one rule per line in label order (`parse` reads it back).
 
     Raises:
