@@ -133,14 +133,18 @@ def test_smoke_run_writes_every_output(smoke_run, name):
     assert sorted(int(p.name) for p in (folder / "checkpoints").iterdir())[-1] == total
     # The exported rollout is the best individual's: replaying it scores what evolution saw.
     # Not for random grown bodies: alone and in a batch their float rounding differs (1e-7 m
-    # after a step), and their small tets amplify it about tenfold every 15 steps at 16
-    # substeps (measured 2026-12-17; docs/physics.md), so a 250-step replay scores a
-    # different distance; it must still be a real one.
+    # after a step), and their small tets amplify it about tenfold every 15 steps, so a
+    # 250-step replay scores a different distance; it must still be a real one.
     if grown:
         assert np.isfinite(summary["replayed_fitness"]) and summary["replayed_fitness"] > 0
     else:
         assert summary["replayed_fitness"] == pytest.approx(summary["best_fitness_last_generation"],
                                                             rel=1e-3, abs=1e-5)
+        # how the last best moves: its distance is the fitness it was scored (`distance`)
+        loco = summary["locomotion"]
+        assert loco["kind"] in ("gait", "transient")
+        assert loco["distance"] == pytest.approx(summary["replayed_fitness"], rel=1e-3, abs=1e-5)
+        assert loco["kind"] == "transient" or loco["second_half"] >= 0.4 * loco["distance"]
 
     # Plots: valid PNGs.
     pngs = ["fitness.png"] + [f"{plot}.png" for plot in entry.plots.extra]
