@@ -114,7 +114,7 @@ def main(argv=None) -> None:
     flags = os.environ.get("SOFTJAX_XLA_FLAGS", "1") != "0"
     rows = run(args.frames, args.repeats)
     body = "\n".join([
-        f"Standard scene 16x4x4 (320 tets), 40 bodies, {args.frames} frames of 16 substeps; "
+        f"Standard scene 16x4x4 (1280 tets), 40 bodies, {args.frames} frames of 16 substeps; "
         f"medians of {args.repeats} alternating runs in one process. {machine()}; "
         f"{versions()}; {time.strftime('%Y-%m-%d')}. "
         + ("`python -m bench.paths` (XLA_FLAGS set by `import softjax`)." if flags else
