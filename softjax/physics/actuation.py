@@ -6,6 +6,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from softjax.physics.constraints import edge_cofactors
 from softjax.physics.types import Model
 
 
@@ -116,15 +117,6 @@ def muscle_fibres(rest, tets, tet_mask, pairs, radius):
     return direction, weight.astype(rest.dtype)
 
 
-def adjugate(a):
-    """The adjugate of `[T, 3, 3, P]` matrices (`det(a) a^-1`), by cofactors."""
-    c = lambda i, j, k, l: a[:, i, j] * a[:, k, l] - a[:, i, l] * a[:, k, j]
-    rows = [[c(1, 1, 2, 2), -c(0, 1, 2, 2), c(0, 1, 1, 2)],
-            [-c(1, 0, 2, 2), c(0, 0, 2, 2), -c(0, 0, 1, 2)],
-            [c(1, 0, 2, 1), -c(0, 0, 2, 1), c(0, 0, 1, 1)]]
-    return jnp.stack([jnp.stack(r, 1) for r in rows], 1)
-
-
 def active_rest(model: Model, t):
     """The tets' active rest shape under the contractile muscles at step `t`
     (`config.muscle_model` "contract"): rest edges `f[T, k, i, P]` and their metric
@@ -146,11 +138,12 @@ def active_rest(model: Model, t):
     u = model.fibre_direction  # [M, 3, P]
     g = jnp.einsum("mtp,mip,mjp->tijp", on[:, None] * model.fibre_weight, u, u)  # [T, 3, 3, P]
     k = 1.0 - (1.0 - cfg.contraction) ** 1.5
-    a = jnp.eye(3, dtype=g.dtype)[None, :, :, None] - k * g
-    adj = adjugate(a)
-    det = jnp.sum(a[:, 0] * adj[:, :, 0], 1)  # [T, P], >= (1 - contraction)^(9/2)
-    root = jnp.cbrt(det)
     eye = jnp.eye(3, dtype=g.dtype)[None, :, :, None]
+    a = eye - k * g
+    # `a` is symmetric, so its cofactor matrix (`edge_cofactors`, rows crossed) is its adjugate
+    adj = edge_cofactors(a)
+    det = jnp.sum(a[:, 0] * adj[:, 0], 1)  # [T, P], >= (1 - contraction)^(9/2)
+    root = jnp.cbrt(det)
     # as changes of the rest shape's, so that where no muscle fires they are exactly it
     fa = a / root[:, None, None] - eye
     edges = model.rest_edges[..., None] + jnp.einsum("tijp,tkj->tkip", fa, model.rest_edges)
