@@ -96,7 +96,7 @@ def rollouts(mesh, material, muscles, config, steps=STEPS):
     return np.asarray(out.centroid), np.asarray(out.failed)
 
 
-def summary(centroids, failed, length):
+def summary(centroids, failed):
     dx = centroids[:, -1, 0] - centroids[:, 0, 0]
     rise = centroids[:, :, 2].max(1) - centroids[:, 0, 2]
     return dx, rise, failed
@@ -130,9 +130,9 @@ def random_table(base, num_gaits: int, seed: int = 7):
         for mname, mat in (("soft", SOFT), ("stiff", STIFF)):
             fine = dataclasses.replace(cfg, substeps=4 * cfg.substeps)
             c, f = rollouts(mesh, mat, muscles, cfg)
-            dx, rise, failed = summary(c, f, length)
+            dx, rise, failed = summary(c, f)
             c4, f4 = rollouts(mesh, mat, muscles, fine)
-            dx4, _, failed4 = summary(c4, f4, length)
+            dx4, _, failed4 = summary(c4, f4)
             best = np.argsort(-np.where(failed, -np.inf, np.abs(dx)))[:4]
             kept = sum(alike(dx[i], dx4[i]) for i in best)
             row = dict(model=name, material=mname, failed=int(failed.sum()),
@@ -193,7 +193,7 @@ def render(base, random_rows, wave_rows, cost_rows):
     out = []
     if random_rows:
         out += ["### Random gaits", "",
-                f"{random_rows[0].get('gaits', '')}Random gaits within the gait bounds on the "
+                "Random gaits within the gait bounds on the "
                 "gait-material scheme's 8 flank muscles of the low caterpillar "
                 f"({100 * random_rows[0]['length']:.1f} cm), 10 s, float64, at "
                 f"{base.substeps} substeps and 4x. Rise: the highest any centroid rose, in "
