@@ -64,10 +64,10 @@ def test_active_rest_is_the_tet_contracted_along_its_muscle():
         contracted = (x - x.mean(0)) @ fa.T
         rows = jnp.arange(model.mesh.tets.shape[0])
         _, cvals, _ = constraints.tet_terms(model, jnp.asarray(contracted)[:, :, None], rows,
-                                            (edges, metric))
+                                            constraints.rest_shape(model, (edges, metric)))
         np.testing.assert_allclose(np.asarray(cvals)[:, :, 0], 0.0, atol=1e-9)
         _, at_rest, _ = constraints.tet_terms(model, jnp.asarray(x)[:, :, None], rows,
-                                              (edges, metric))
+                                              constraints.rest_shape(model, (edges, metric)))
         assert np.all(np.asarray(at_rest)[:, 0, 0] > 0.1)  # isochoric term loaded
         np.testing.assert_allclose(np.asarray(at_rest)[:, 1, 0], 0.0, atol=1e-12)  # J - 1
 

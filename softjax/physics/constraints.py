@@ -15,10 +15,13 @@ other at rest, made one XPBD pass per substep unstable for tets stiff against th
 (docs/physics.md). `Ibar - 3` and `J - 1` are formed from the displacements of the edges,
 not as differences of numbers near 3 and 1, so float32 keeps them to a few ulps of the
 strain. The two constraints of a tet are solved together (a 2 x 2 system per tet) with
-XPBD's compliance. Every array is `[rows, ..., P]`, the population innermost.
+XPBD's compliance. Every array is `[rows, ..., P]`, the population innermost, and the
+arithmetic is written for how XLA's CPU backend compiles it (docs/performance.md).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -74,38 +77,77 @@ J_MIN = 0.05
 REST_STRAIN = 30.0
 
 
-def tet_terms(model: Model, x, idx, active=None):
-    """The constraint values `c` `[W, 2, P]` and their gradients `g` `[W, 2, 4, 3, P]` for
-    the tet rows `idx`.
+class RestShape(NamedTuple):
+    """The rest shape the tet constraints pull towards, for every tet: rest edges `d0`
+    `[T, k, i, P']`, their metric `Q = D^-1 D^-T` `[T, k, l, P']`, `Q d0` `[T, k, i, P']`
+    and `d0_0 x d0_1` `[T, i, P']` (`P'` is 1 for the passive rest shape, shared by every
+    body, and `P` under contractile muscles). Formed once a frame (`rest_shape`), so a pass
+    does not recompute the products of constants."""
 
-    `active`: None, or the active rest shape of contractile muscles (`actuation.active_rest`):
-    each tet's rest edges `[T, k, i, P]` and their metric `[T, k, l, P]`, used in place of
-    the rest shape's. The active strain is isochoric, so `det D_a = det D_m` and
-    `rest_det_inverse` still holds."""
+    edges: jax.Array
+    metric: jax.Array
+    metric_edges: jax.Array
+    edge_cross: jax.Array
+
+
+def rest_shape(model: Model, active=None) -> RestShape:
+    """The passive rest shape of `model`'s tets, or with `active` (the contractile muscles'
+    rest edges and metric, `actuation.active_rest`) the active one."""
+    if active is None:
+        d0, q = model.rest_edges[..., None], model.rest_metric[..., None]
+    else:
+        d0, q = active
+    qd0 = jnp.sum(q[:, :, :, None] * d0[:, None], 2)  # sum_l Q_kl d0_l
+    return RestShape(d0, q, qd0, cross(d0[:, 0], d0[:, 1]))
+
+
+def _sum3(a):
+    """The sum over axis 1 (length 3) of `a`, as two adds of slices: XLA's CPU emitters
+    vectorise these over the population, not a reduction that leaves `[W, P]`
+    (docs/performance.md)."""
+    return a[:, 0] + a[:, 1] + a[:, 2]
+
+
+def _dot(a, b):
+    """The dot products over axis 1 of `[W, 3, P]` arrays, `[W, P]`."""
+    return _sum3(a * b)
+
+
+def cube_root(x):
+    """`x^(1/3)` for `x > 0`: `exp(log(x) / 3)` and one Newton step, to within 3 rounding
+    units of `jnp.cbrt`, which XLA's CPU backend evaluates as a scalar library call (about ten
+    times the cost; docs/performance.md)."""
+    y = jnp.exp(jnp.log(x) * (1.0 / 3.0))
+    return y - (y * y * y - x) / (3.0 * y * y)
+
+
+def tet_terms(model: Model, x, idx, rest: RestShape | None = None):
+    """The constraint values `c` `[W, 2, P]` and their gradients with respect to the tets'
+    edges `g` `[W, 2, k, i, P]` (edge k from vertex 0: vertex `k + 1` has gradient `g_k`,
+    vertex 0 minus their sum) for the tet rows `idx`.
+
+    `rest`: the rest shape to pull towards (`rest_shape`; default the passive one). The
+    active strain of contractile muscles is isochoric, so `det D_a = det D_m` and
+    `rest_det_inverse` holds for it too."""
+    rest = rest_shape(model) if rest is None else rest
     t = model.mesh.tets[idx]
     p = x[t]  # [W, 4, 3, P]
     d = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
-    if active is None:
-        d0 = model.rest_edges[idx][..., None]  # [W, k, i, 1]
-        q = model.rest_metric[idx][:, :, :, None, None]  # [W, k, l, 1, 1]
-    else:
-        d0 = active[0][idx]  # [W, k, i, P]
-        q = active[1][idx][:, :, :, None]  # [W, k, l, 1, P]
+    d0, q = rest.edges[idx], rest.metric[idx][:, :, :, None]  # [W, k, i, P'], [W, k, l, 1, P']
     u = d - d0
     qd = jnp.sum(q * d[:, None], 2)  # sum_l Q_kl d_l, [W, k, i, P]
     # tr F^T F - 3 = sum_kl Q_kl (d_k . d_l - d0_k . d0_l) = sum_kl Q_kl (u_k . d_l + d0_k . u_l)
-    ic3 = jnp.sum(u * (qd + jnp.sum(q * d0[:, None], 2)), (1, 2))  # [W, P]
+    ic3 = _sum3(jnp.sum(u * (qd + rest.metric_edges[idx]), 1))  # [W, P]
     # d J / d d_k: the cross product of the other two edges, over det D_m
     cof = edge_cofactors(d)  # [W, k, i, P]
     inv = model.rest_det_inverse[idx][:, None]  # [W, 1]
     gj = cof * inv[:, None, None]  # [W, k, i, P]
     # J - 1, one edge at a time: det(u0, d1, d2) + det(d0_0, u1, d2) + det(d0_0, d0_1, u2)
-    a0, b0 = d0[:, 0], d0[:, 1]
-    j1 = (jnp.sum(u[:, 0] * cof[:, 0], 1) + jnp.sum(a0 * cross(u[:, 1], d[:, 2]), 1)
-          + jnp.sum(a0 * cross(b0, u[:, 2]), 1)) * inv  # [W, P]
+    j1 = (_dot(u[:, 0], cof[:, 0]) + _dot(d0[:, 0], cross(u[:, 1], d[:, 2]))
+          + _dot(rest.edge_cross[idx], u[:, 2])) * inv  # [W, P]
     ok = j1 > J_MIN - 1.0
     jc = jnp.maximum(1.0 + j1, J_MIN)
-    j23 = jnp.cbrt(jc) ** 2
+    j23 = cube_root(jc) ** 2
     # J^(2/3) - 1 = (J^2 - 1) / (J^(4/3) + J^(2/3) + 1), without cancellation near J = 1
     j23m1 = jnp.where(ok, j1 * (2.0 + j1) / (j23 * j23 + j23 + 1.0), j23 - 1.0)
     ibar3 = (ic3 - 3.0 * j23m1) / j23  # Ibar - 3 >= 0
@@ -122,9 +164,10 @@ def tet_terms(model: Model, x, idx, active=None):
     at_rest = ibar3 < (REST_STRAIN * jnp.finfo(ibar3.dtype).eps) ** 2
     cd = jnp.where(at_rest, jax.lax.stop_gradient(cd), cd)
     gd = jnp.where(at_rest[:, None, None], jax.lax.stop_gradient(gd), gd)
-    g = jnp.stack([gd, gj], 1)  # [W, 2, 3, 3, P]
-    g = jnp.concatenate([-jnp.sum(g, 2, keepdims=True), g], 2)  # [W, 2, 4, 3, P]
-    return t, jnp.stack([cd, j1], 1), g
+    # stored once: XLA would otherwise recompute the gradients in each of their consumers
+    # (the Gram sums, vertex 0's sum, the displacement; docs/performance.md)
+    c, g = jax.lax.optimization_barrier((jnp.stack([cd, j1], 1), jnp.stack([gd, gj], 1)))
+    return t, c, g
 
 
 def energy_density(f):
@@ -139,21 +182,29 @@ def energy_density(f):
 
 def displacement(model: Model, t, g, lam):
     """The positions' change `W grad C^T lam`, `[W, 4, 3, P]`, of multipliers `lam`
-    `[W, 2, P]`."""
+    `[W, 2, P]` and edge gradients `g` `[W, 2, k, i, P]` (`tet_terms`)."""
     w = model.inv_mass[t][:, :, None, None]  # [W, 4, 1, 1]
-    return w * (g[:, 0] * lam[:, 0, None, None] + g[:, 1] * lam[:, 1, None, None])
+    # the edges' changes `[W, k, i, P]`, stored once for both uses (docs/performance.md)
+    e = g[:, 0] * lam[:, 0, None, None] + g[:, 1] * lam[:, 1, None, None]
+    e = jax.lax.optimization_barrier(e)
+    return w * jnp.concatenate([-jnp.sum(e, 1, keepdims=True), e], 1)
 
 
 def multiplier_step(model: Model, t, g, c, stiff, valid):
     """The XPBD step of the multipliers of one pass's tets, a 2 x 2 solve per tet:
     `[G + A] dlam = -c` with `G = grad C W grad C^T` and `A = diag(1 / stiff)`.
 
-    `stiff` `[W, 2, P]` is the constraints' stiffness times `V0 h^2` (the inverse of XPBD's
-    alpha tilde); the system is written multiplied through by `diag(stiff)`, so padded rows
-    (stiff 0) give 0, not 0 / 0. Returns `dlam` `[W, 2, P]`."""
-    w = model.inv_mass[t][:, None, :, None, None]  # [W, 1, 4, 1, 1]
-    wg = w * g
-    gram = lambda a, b: jnp.sum(wg[:, a] * g[:, b], (1, 2))  # [W, P]
+    `g` are the edge gradients `[W, 2, k, i, P]` (`tet_terms`): vertex `k + 1` has `g_k`,
+    vertex 0 `-sum_k g_k`. `stiff` `[W, 2, P]` is the constraints' stiffness times `V0 h^2`
+    (the inverse of XPBD's alpha tilde); the system is written multiplied through by
+    `diag(stiff)`, so padded rows (stiff 0) give 0, not 0 / 0. Returns `dlam` `[W, 2, P]`."""
+    w = model.inv_mass[t]  # [W, 4]
+    wk, w0 = w[:, 1:, None, None], w[:, 0, None, None]
+    s = jnp.sum(g, 2)  # [W, 2, i, P]: minus vertex 0's gradients
+
+    def gram(a, b):  # [W, P]
+        return _sum3(jnp.sum(wk * g[:, a] * g[:, b], 1) + w0 * s[:, a] * s[:, b])
+
     g00, g01, g11 = gram(0, 0), gram(0, 1), gram(1, 1)
     k0, k1 = stiff[:, 0], stiff[:, 1]
     r0, r1 = k0 * c[:, 0], k1 * c[:, 1]

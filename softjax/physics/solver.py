@@ -48,7 +48,9 @@ class Parameters:
 
     def __init__(self, model: Model, factor, active=None):
         cfg, mat = model.config, model.material
-        self.active = active  # the contractile muscles' rest state, or None
+        # the rest shape the tets pull towards: the contractile muscles' (`active`) or the
+        # passive one, with its products formed once a frame
+        self.rest = constraints.rest_shape(model, active)
         self.mu, self.bulk = moduli(mat.stretching_stiffness * factor,
                                     mat.volume_stiffness * factor, cfg)  # [P]
         self.moduli = jnp.stack([self.mu, self.bulk], 0)  # [2, P]
@@ -62,7 +64,7 @@ def position_rows(model: Model, params: Parameters, h):
     """The position pass's row update: the tets' XPBD step towards their constraints."""
 
     def update(x, idx, valid):
-        t, c, g = constraints.tet_terms(model, x, idx, params.active)
+        t, c, g = constraints.tet_terms(model, x, idx, params.rest)
         dlam = constraints.multiplier_step(model, t, g, c, params.stiffness(model, idx, h),
                                            valid)
         return t, constraints.displacement(model, t, g, dlam)
