@@ -6,7 +6,8 @@ runs `--passes` times in a `fori_loop` under `softjax.compiler.jit`, the parts i
 alternation (`bench.physics.median_times_alternating`), and is reported in ns per tet and
 body. The parts:
 
-* the whole pass: `solver.gauss_seidel` with `solver.position_rows`, as `step` runs it;
+* the whole pass: `solver.gauss_seidel` with `solver.position_rows`, as `step` runs it
+  (also for 12 and 16 bodies: a population short of whole vectors of 8);
 * gathers and scatter-adds alone: each colour's `x[t]` and `a.at[t].add`, no arithmetic;
 * `constraints.tet_terms` and the scatter of its gradients, without the multiplier step;
 * the element costs behind the formulation (docs/performance.md): `jnp.cbrt` against
@@ -86,8 +87,17 @@ def parts(passes: int, population: int = 40):
         return compiler.jit(lambda z: jax.lax.fori_loop(
             0, passes * colours, lambda i, z: z + 1e-7 * jax.lax.optimization_barrier(op(z)), z))
 
+    def whole_of(bodies):
+        m, prm, hh, xx = _scene(bodies)
+        upd = solver.position_rows(m, prm, hh)
+        return (compiler.jit(lambda x: jax.lax.fori_loop(
+            0, passes, lambda _, a: solver.gauss_seidel(m, a, upd), x)), xx,
+            passes * tets * bodies, "tet and body")
+
     return {
         "the whole pass": (loop(whole), x, passes * per_pass, "tet and body"),
+        "the whole pass, 12 bodies": whole_of(12),
+        "the whole pass, 16 bodies": whole_of(16),
         "gathers and scatter-adds alone": (loop(moves), x, passes * per_pass, "tet and body"),
         "`constraints.tet_terms` and the scatter, no multiplier step": (
             loop(terms), x, passes * per_pass, "tet and body"),

@@ -105,6 +105,8 @@ def _sum3(a):
     """The sum over axis 1 (length 3) of `a`, as two adds of slices: XLA's CPU emitters
     vectorise these over the population, not a reduction that leaves `[W, P]`
     (docs/performance.md)."""
+    if a.shape[-1] < 8:  # fewer bodies than vector lanes: the reduction is as fast
+        return jnp.sum(a, 1)
     return a[:, 0] + a[:, 1] + a[:, 2]
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from softjax.physics import bodies
-from softjax.physics.constraints import cross, edge_cofactors
+from softjax.physics.constraints import _dot, cross, edge_cofactors
 from softjax.physics.types import Model
 
 
@@ -112,14 +112,15 @@ def strain_rate_decay(model: Model, x, v, weights):
     u = v[t]
     du = u[:, 1:] - u[:, :1]  # [T, k, i, P] the edges' velocities
     c = edge_cofactors(e)
-    det = jnp.sum(e[:, 0] * c[:, 0], 1)  # [T, P] = 6 V
+    det = _dot(e[:, 0], c[:, 0])  # [T, P] = 6 V
     ok = det > 0.3 * jnp.abs(model.rest_volume)[:, None]  # 6 V > 0.05 * 6 V0
     # L_ij = sum_k du_k,i (D_s^-1)_k,j, the rows of D_s^-1 being c_k / det
     grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) / jnp.where(ok, det, 1.0)[
         :, None, None]  # [T, i, j, P]
     sym = 0.5 * (grad + jnp.swapaxes(grad, 1, 2))
     r = p - jnp.mean(p, 1, keepdims=True)  # [T, 4, 3, P]
-    corner = jnp.sum(sym[:, None] * r[:, :, None, :, :], 3)  # S r_a, [T, 4, 3, P]
+    # S r_a, [T, 4, 3, P], summed over j by slices (docs/performance.md)
+    corner = sum(sym[:, None, :, j] * r[:, :, None, j] for j in range(3))
     w = jnp.where(ok, weights, 0.0)  # [T, P]
     impulse = jnp.zeros_like(v).at[t].add(-w[:, None, None] * corner)
     return v + impulse * model.inv_mass[:, None, None]

@@ -220,8 +220,10 @@ def simulate_population(
         num_steps: frames to simulate (static).
         muscles: optional `Muscles` with leaves `[P, M]`, pairs `[P, M, 2]` (or unbatched).
         stiffness_cycle, config, initial_velocity, record_every: as in `simulate`.
-        batch_size: bodies simulated at once (static); None picks `population_batch`, which
-            keeps a batch's state within the L2 cache. The numbers do not depend on it.
+        batch_size: bodies simulated at once (static; more than the population pads it
+            with copies of its first body); None picks `population_batch`, which keeps a
+            batch's state within the L2 cache and fills the vector width. The numbers
+            depend on it only to float rounding.
 
     Returns:
         A `Rollout` whose fields have a leading axis `P`.
@@ -251,7 +253,7 @@ def simulate_population(
                             num_bodies=count)
         return _rollout(model, state, num_steps, record_every)
 
-    if batch_size >= num_bodies:
+    if batch_size == num_bodies:
         return run(num_bodies, material, muscles, initial_velocity)
     return _in_batches(run, (material, muscles, initial_velocity), _batched_leaves(
         material, muscles, initial_velocity, num_bodies, mesh.vertices.shape[0]),
@@ -267,12 +269,17 @@ BATCH_STATE_BYTES = 1 << 20
 
 def population_batch(mesh: TetMesh, num_bodies: int, dtype=jnp.float32) -> int:
     """How many bodies of `mesh` `simulate_population` simulates at once: all of them while
-    their state fits `BATCH_STATE_BYTES`, else equal batches (a multiple of 8 bodies, the
-    CPU's vector width in floats) that do."""
+    their state fits `BATCH_STATE_BYTES`, else equal batches that do; past 8 bodies a
+    multiple of 8 (the CPU's vector width in floats), the population padded with copies of
+    its first body. A population that does not fill its last vector, 12 bodies say, runs
+    every kernel's tail one body at a time: 12 bodies took longer than 16 (BENCHMARKS.md,
+    "The Gauss-Seidel pass")."""
     per_body = 3 * mesh.vertices.shape[0] * 3 * jnp.dtype(dtype).itemsize
     largest = max(8, BATCH_STATE_BYTES // per_body // 8 * 8)
-    if num_bodies <= largest:
+    if num_bodies <= 8:
         return num_bodies
+    if num_bodies <= largest:
+        return padded_size(num_bodies, 8)
     batches = padded_size(num_bodies, largest) // largest
     return padded_size(padded_size(num_bodies, batches) // batches, 8)
 
