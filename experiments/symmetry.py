@@ -34,8 +34,8 @@ from softjax import mesh as meshlib
 from softjax.coevo import SCHEMES, gait_muscle
 
 __all__ = ["DRAWS", "EDGES", "OPPOSED_DEGREES", "OPPOSED_RADIUS", "RANDOM_LAYOUTS", "active",
-           "evolve", "main", "one_sided_p", "opposed_pairs", "plot", "random_layouts", "report",
-           "sim_summary"]
+           "evolve", "main", "muscles_text", "one_sided_p", "opposed_pairs", "plot",
+           "random_layouts", "report", "sim_summary"]
 
 RANDOM_LAYOUTS = 2000
 DRAWS = 20_000
@@ -113,8 +113,18 @@ def evolve(seed: int) -> dict:
 
 def sim_summary(sim) -> dict:
     """The simulator settings a run's row records (a rerun refuses rows made at others)."""
-    return {"substeps": sim.substeps, "muscle_force": sim.muscle_force,
-            "viscosity": sim.viscosity, "smooth_wave": sim.smooth_wave}
+    return {"substeps": sim.substeps, "muscle_model": sim.muscle_model,
+            "muscle_force": sim.muscle_force, "contraction": sim.contraction,
+            "contraction_radius": sim.contraction_radius, "viscosity": sim.viscosity,
+            "smooth_wave": sim.smooth_wave}
+
+
+def muscles_text(sim: dict) -> str:
+    """How a row's muscles pulled (rows from before contractile muscles were force muscles)."""
+    if sim.get("muscle_model", "force") == "contract":
+        return (f"contractile muscles (contraction {sim['contraction']:g} within "
+                f"{100 * sim['contraction_radius']:g} cm)")
+    return f"force muscles of {sim['muscle_force']:g} N"
 
 
 EDGES = {True: "smoothed muscle edges", False: "muscles switched instantly",
@@ -129,7 +139,7 @@ def report(rows: list[dict], random: np.ndarray, hand: float, opposed=None,
     lines = [
         "# Gait-Muscle: are evolved attachments bilaterally symmetric?", "",
         f"{len(rows)} seeds of the slow test's run (population 16, 2 x 20 generations, 400 "
-        f"steps, low caterpillar; {sim['substeps']} substeps, {sim['muscle_force']:g} N, "
+        f"steps, low caterpillar; {sim['substeps']} substeps, {muscles_text(sim)}, "
         f"{EDGES[sim.get('smooth_wave')]}, viscosity {sim['viscosity']:g} m²/s). Mirror "
         f"error: 0 = symmetric, in body widths.",
         "", "| seed | mirror error | active muscles | best fitness (mm) |", "|---:|---:|---:|---:|"]
