@@ -103,6 +103,64 @@ def from_table(rows) -> np.ndarray:
             from error
 
 
-__all__ = ["DUTY_MAX", "DUTY_MIN", "FIELDS", "PERIOD_MAX", "PERIOD_MIN", "bounds",
-           "check_bounds",
+# `classify`'s thresholds, in periods: left and right are "in step" below IN_STEP of a
+# period apart and "alternating" above ALTERNATING; a wave travels when neighbouring
+# segments are more than WAVE apart; periods within SAME_PERIOD (a ratio) share a rhythm.
+IN_STEP, ALTERNATING, WAVE, SAME_PERIOD = 1.0 / 8.0, 3.0 / 8.0, 1.0 / 16.0, 1.1
+
+
+def _circular(d):
+    """Phase differences in periods, wrapped to (-1/2, 1/2]."""
+    return -((0.5 - np.asarray(d, np.float64)) % 1.0) + 0.5
+
+
+def classify(mesh, pairs, gait) -> dict:
+    """The type of a gait of muscles in left-right pairs along the body (Gait-Material's 8):
+    a stated rule on its muscles' phases (host).
+
+    Each muscle's side is the sign of its midpoint's y about the body's mid-plane, its
+    segment the rank of its midpoint's x on that side (front: +x). Phases are in periods,
+    `phase / period`. Then:
+
+    * `rhythm`: "common" when every period is within `SAME_PERIOD` of the others, else
+      "mixed" (no common rhythm: the lags below are then not defined and are None);
+    * `left_right`: the mean over segments of the circular lag between the left and the
+      right muscle, in [0, 1/2]; "in step" below `IN_STEP`, "alternating" above
+      `ALTERNATING`, else "offset";
+    * `wave`: the mean circular lag from each segment to the one in front of it, both sides,
+      in (-1/2, 1/2]; "to the head" above `WAVE` (the front fires later: a wave travelling
+      forwards, as `peristaltic`'s), "to the tail" below `-WAVE`, else "synchronous".
+
+    Returns `{"rhythm", "left_right", "left_right_lag", "wave", "wave_lag", "kind"}`,
+    `kind` joining the classes ("in step, to the head"; "mixed rhythm")."""
+    x = np.asarray(mesh.vertices, np.float64)
+    ends = x[np.asarray(pairs)]  # [M, 2, 3]
+    mid = ends.mean(1)
+    gait = np.asarray(gait, np.float64)
+    side = mid[:, 1] > x[:, 1].mean()
+    left, right = np.flatnonzero(side), np.flatnonzero(~side)
+    if len(left) != len(right) or len(left) < 2:
+        raise ValueError(f"classify: expected muscles in left-right pairs along the body, got "
+                         f"{len(left)} left and {len(right)} right")
+    left, right = left[np.argsort(mid[left, 0])], right[np.argsort(mid[right, 0])]
+    period = gait[:, 0]
+    out = {"rhythm": "common" if period.max() <= SAME_PERIOD * period.min() else "mixed",
+           "left_right": None, "left_right_lag": None, "wave": None, "wave_lag": None}
+    if out["rhythm"] == "mixed":
+        out["kind"] = "mixed rhythm"
+        return out
+    phase = gait[:, 1] / period
+    lr = float(np.mean(np.abs(_circular(phase[left] - phase[right]))))
+    wave = float(np.mean(np.concatenate([_circular(np.diff(phase[s])) for s in (left, right)])))
+    out["left_right_lag"], out["wave_lag"] = lr, wave
+    out["left_right"] = ("in step" if lr < IN_STEP else "alternating" if lr > ALTERNATING
+                         else "offset")
+    out["wave"] = "to the head" if wave > WAVE else "to the tail" if wave < -WAVE else \
+        "synchronous"
+    out["kind"] = f"{out['left_right']}, {out['wave']}"
+    return out
+
+
+__all__ = ["ALTERNATING", "DUTY_MAX", "DUTY_MIN", "FIELDS", "IN_STEP", "PERIOD_MAX",
+           "PERIOD_MIN", "SAME_PERIOD", "WAVE", "bounds", "check_bounds", "classify",
            "from_table", "peristaltic", "to_muscles", "to_table", "uniform"]

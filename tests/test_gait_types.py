@@ -1,0 +1,71 @@
+"""`gait.classify`: the stated rule for gait types, on gaits built to sit on each side of
+its thresholds."""
+
+import numpy as np
+import pytest
+
+from softjax import gait as gaitlib
+from softjax import mesh as meshlib
+from softjax.coevo import gait_material
+
+
+@pytest.fixture(scope="module")
+def body():
+    mesh = gait_material.body("low")
+    pairs = np.asarray(meshlib.gait_material_muscles(mesh))
+    mid = np.asarray(mesh.vertices)[pairs].mean(1)
+    return mesh, pairs, mid
+
+
+def gait_of(mid, phase_of, period=60.0, periods=None):
+    """A gait whose phase (in periods) is `phase_of(segment, left)` for each muscle."""
+    left = mid[:, 1] > 0
+    rank = np.zeros(len(mid), int)
+    for side in (left, ~left):
+        idx = np.flatnonzero(side)
+        rank[idx[np.argsort(mid[idx, 0])]] = np.arange(len(idx))
+    per = np.full(len(mid), period) if periods is None else np.asarray(periods, float)
+    phase = np.array([phase_of(r, bool(s)) for r, s in zip(rank, left, strict=True)]) % 1.0
+    return np.stack([per, phase * per, np.full(len(mid), 0.5)], 1)
+
+
+def test_the_reference_wave_is_an_in_step_wave_to_the_head(body):
+    mesh, pairs, _ = body
+    kind = gaitlib.classify(mesh, pairs, gaitlib.peristaltic(mesh, pairs))
+    assert kind["kind"] == "in step, to the head" and kind["wave_lag"] == pytest.approx(0.25)
+
+
+@pytest.mark.parametrize("lag, expected", [(0.1, "in step"), (0.2, "offset"),
+                                           (0.3, "offset"), (0.45, "alternating"),
+                                           (0.5, "alternating"), (0.9, "in step")])
+def test_left_right_lag_classes_on_either_side_of_the_thresholds(body, lag, expected):
+    mesh, pairs, mid = body
+    g = gait_of(mid, lambda seg, left: (lag if left else 0.0))
+    kind = gaitlib.classify(mesh, pairs, g)
+    assert kind["left_right"] == expected
+    assert kind["left_right_lag"] == pytest.approx(min(lag, 1 - lag))  # circular
+    assert kind["wave"] == "synchronous"
+
+
+@pytest.mark.parametrize("step, expected", [(0.03, "synchronous"), (0.1, "to the head"),
+                                            (-0.1, "to the tail"), (0.9, "to the tail")])
+def test_wave_direction_from_the_lag_of_each_segment_to_the_next(body, step, expected):
+    mesh, pairs, mid = body
+    kind = gaitlib.classify(mesh, pairs, gait_of(mid, lambda seg, left: step * seg))
+    assert kind["wave"] == expected and kind["left_right"] == "in step"
+
+
+def test_muscles_of_different_rhythms_have_no_lags(body):
+    mesh, pairs, mid = body
+    periods = [60.0] * (len(mid) - 1) + [60.0 * 1.2]
+    kind = gaitlib.classify(mesh, pairs, gait_of(mid, lambda seg, left: 0.0, periods=periods))
+    assert kind["kind"] == "mixed rhythm" and kind["wave_lag"] is None
+    near = [60.0] * (len(mid) - 1) + [60.0 * 1.05]  # within SAME_PERIOD: one rhythm
+    assert gaitlib.classify(mesh, pairs, gait_of(mid, lambda s, l: 0.0, periods=near))[
+        "rhythm"] == "common"
+
+
+def test_muscles_not_in_left_right_pairs_are_refused(body):
+    mesh, pairs, mid = body
+    with pytest.raises(ValueError, match="left-right pairs"):
+        gaitlib.classify(mesh, pairs[:3], gait_of(mid, lambda s, l: 0.0)[:3])
