@@ -12,7 +12,7 @@ body. The parts:
 * `constraints.tet_terms` and the scatter of its gradients, without the multiplier step;
 * the element costs behind the formulation (docs/performance.md): `jnp.cbrt` against
   `constraints.cube_root` on `[W, P]` rows, and a sum over the 3 coordinates of `[W, 3, P]`
-  as `jnp.sum` against two adds of slices (`constraints._sum3`), in ns per element.
+  as `jnp.sum` against two adds of slices (`constraints.sum3`), in ns per element.
 
     python -m bench.pass_parts [--passes 200] [--repeats 5]
 """
@@ -108,8 +108,8 @@ def parts(passes: int, population: int = 40):
         "`jnp.sum` over axis 1 of `[W, 3, P]`": (
             elementwise(lambda v: jnp.broadcast_to(jnp.sum(v * v, 1)[:, None], v.shape), vec),
             vec, passes * colours * elements, "row"),
-        "two adds of slices (`constraints._sum3`)": (
-            elementwise(lambda v: jnp.broadcast_to(constraints._sum3(v * v)[:, None], v.shape),
+        "two adds of slices (`constraints.sum3`)": (
+            elementwise(lambda v: jnp.broadcast_to(constraints.sum3(v * v)[:, None], v.shape),
                         vec), vec, passes * colours * elements, "row"),
     }
 

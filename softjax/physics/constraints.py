@@ -101,7 +101,7 @@ def rest_shape(model: Model, active=None) -> RestShape:
     return RestShape(d0, q, qd0, cross(d0[:, 0], d0[:, 1]))
 
 
-def _sum3(a):
+def sum3(a):
     """The sum over axis 1 (length 3) of `a`, as two adds of slices: XLA's CPU emitters
     vectorise these over the population, not a reduction that leaves `[W, P]`
     (docs/performance.md)."""
@@ -110,9 +110,9 @@ def _sum3(a):
     return a[:, 0] + a[:, 1] + a[:, 2]
 
 
-def _dot(a, b):
+def dot3(a, b):
     """The dot products over axis 1 of `[W, 3, P]` arrays, `[W, P]`."""
-    return _sum3(a * b)
+    return sum3(a * b)
 
 
 def cube_root(x):
@@ -139,14 +139,14 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None):
     u = d - d0
     qd = jnp.sum(q * d[:, None], 2)  # sum_l Q_kl d_l, [W, k, i, P]
     # tr F^T F - 3 = sum_kl Q_kl (d_k . d_l - d0_k . d0_l) = sum_kl Q_kl (u_k . d_l + d0_k . u_l)
-    ic3 = _sum3(jnp.sum(u * (qd + rest.metric_edges[idx]), 1))  # [W, P]
+    ic3 = sum3(jnp.sum(u * (qd + rest.metric_edges[idx]), 1))  # [W, P]
     # d J / d d_k: the cross product of the other two edges, over det D_m
     cof = edge_cofactors(d)  # [W, k, i, P]
     inv = model.rest_det_inverse[idx][:, None]  # [W, 1]
     gj = cof * inv[:, None, None]  # [W, k, i, P]
     # J - 1, one edge at a time: det(u0, d1, d2) + det(d0_0, u1, d2) + det(d0_0, d0_1, u2)
-    j1 = (_dot(u[:, 0], cof[:, 0]) + _dot(d0[:, 0], cross(u[:, 1], d[:, 2]))
-          + _dot(rest.edge_cross[idx], u[:, 2])) * inv  # [W, P]
+    j1 = (dot3(u[:, 0], cof[:, 0]) + dot3(d0[:, 0], cross(u[:, 1], d[:, 2]))
+          + dot3(rest.edge_cross[idx], u[:, 2])) * inv  # [W, P]
     ok = j1 > J_MIN - 1.0
     jc = jnp.maximum(1.0 + j1, J_MIN)
     j23 = cube_root(jc) ** 2
@@ -205,7 +205,7 @@ def multiplier_step(model: Model, t, g, c, stiff, valid):
     s = jnp.sum(g, 2)  # [W, 2, i, P]: minus vertex 0's gradients
 
     def gram(a, b):  # [W, P]
-        return _sum3(jnp.sum(wk * g[:, a] * g[:, b], 1) + w0 * s[:, a] * s[:, b])
+        return sum3(jnp.sum(wk * g[:, a] * g[:, b], 1) + w0 * s[:, a] * s[:, b])
 
     g00, g01, g11 = gram(0, 0), gram(0, 1), gram(1, 1)
     k0, k1 = stiff[:, 0], stiff[:, 1]

@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from softjax.physics import bodies
-from softjax.physics.constraints import _dot, cross, edge_cofactors
+from softjax.physics.constraints import cross, dot3, edge_cofactors
 from softjax.physics.types import Model
 
 
@@ -112,7 +112,7 @@ def strain_rate_decay(model: Model, x, v, weights):
     u = v[t]
     du = u[:, 1:] - u[:, :1]  # [T, k, i, P] the edges' velocities
     c = edge_cofactors(e)
-    det = _dot(e[:, 0], c[:, 0])  # [T, P] = 6 V
+    det = dot3(e[:, 0], c[:, 0])  # [T, P] = 6 V
     ok = det > 0.3 * jnp.abs(model.rest_volume)[:, None]  # 6 V > 0.05 * 6 V0
     # L_ij = sum_k du_k,i (D_s^-1)_k,j, the rows of D_s^-1 being c_k / det
     grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) / jnp.where(ok, det, 1.0)[
