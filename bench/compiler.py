@@ -21,9 +21,8 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from datetime import date
 
-from bench.physics import machine, median_times_alternating, standard_scene, versions, write_section
+from bench.physics import measured, median_times_alternating, standard_scene, write_section
 
 
 def _cases(frames: int):
@@ -122,12 +121,11 @@ def main(argv=None) -> None:
     rows = run(args.frames, args.repeats)
     load1 = os.getloadavg()
     body = (
-        f"Measured {date.today().isoformat()} on {machine()} ({versions()}), `python -m "
-        f"bench.compiler --frames {args.frames} --repeats {args.repeats}`; load average "
-        f"(1 / 5 / 15 min) {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} before and "
-        f"{load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. Each case compiled with "
-        "`jax.jit` (XLA's defaults) and with `softjax.compiler.jit` (no YNN fusions, "
-        "`softjax/compiler.py`), timed in alternation; run s is the median. tet-steps: "
+        measured(f"python -m bench.compiler --frames {args.frames} --repeats {args.repeats}",
+                 load0, load1)
+        + " Each case compiled with `jax.jit` (XLA's defaults) and with "
+        "`softjax.compiler.jit` (no YNN fusions, `softjax/compiler.py`), timed in "
+        "alternation; run s is the median. tet-steps: "
         "real tets x bodies x frames (for the gradient, x steps of the forward pass).\n\n"
         + table(rows) + "\n")
     write_section(args.output, "Compiler options", body)

@@ -21,11 +21,10 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from datetime import date
 
 import numpy as np
 
-from bench.physics import machine, versions, write_section
+from bench.physics import measured, write_section
 
 PAPER_STEPS = 8000
 PAPER_GENERATIONS = 100
@@ -111,11 +110,9 @@ def main(argv=None) -> None:
         check = (f" Linearity in steps, low mesh: a generation at {PAPER_STEPS} steps took "
                  f"{ratio:.2f}x one at {short} ({PAPER_STEPS / short:.0f}x the steps).")
     body = (
-        f"Measured {date.today().isoformat()} on {machine()} ({versions()}), "
-        f"`python -m bench.paper_walltime --cases {' '.join(args.cases)} --generations "
-        f"{args.generations}`; load average (1 / 5 / 15 min) {load0[0]:.2f} / {load0[1]:.2f} / "
-        f"{load0[2]:.2f} before and {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. "
-        "The paper's Gait-Material setting: population 40, 2 x 40 rollouts a generation "
+        measured(f"python -m bench.paper_walltime --cases {' '.join(args.cases)} "
+                 f"--generations {args.generations}", load0, load1)
+        + " The paper's Gait-Material setting: population 40, 2 x 40 rollouts a generation "
         f"(gaits and materials), gait-material's default `SimConfig` "
         f"({gait_material.SIM.substeps} substeps a frame of 1/60 s unless the row says "
         "otherwise, Gauss-Seidel, float32), extrapolated to 100 generations of 8000 steps (module "

@@ -2,9 +2,8 @@
 
 The standard scene's 16x4x4 block (`bench.physics`: 1280 tets, 38 colours) shared by 40
 bodies, its positions moved by 3 mm at random so that every constraint is loaded; each part
-runs `--passes` times in a `fori_loop` under `softjax.compiler.jit`, the parts in
-alternation (`bench.physics.median_times_alternating`), and is reported in ns per tet and
-body. The parts:
+runs `--passes` times in a `fori_loop` under `softjax.compiler.jit`, the parts timed in
+turn for `--repeats` rounds (`run`), and is reported in ns per tet and body. The parts:
 
 * the whole pass: `solver.gauss_seidel` with `solver.position_rows`, as `step` runs it
   (also for 12 and 16 bodies: a population short of whole vectors of 8);
@@ -21,9 +20,8 @@ from __future__ import annotations
 
 import argparse
 import os
-from datetime import date
 
-from bench.physics import machine, median_times_alternating, standard_scene, versions, write_section
+from bench.physics import measured, standard_scene, write_section
 
 
 def _scene(population: int):
@@ -115,14 +113,25 @@ def parts(passes: int, population: int = 40):
 
 
 def run(passes: int, repeats: int) -> list[dict]:
-    import jax
+    """Each part compiled, then all timed in turn, `repeats` rounds, so that the shared
+    machine's drift falls on every part alike: the rows with the median of each."""
+    import time
 
-    rows = []
+    import jax
+    import numpy as np
+
     cases = parts(passes)
-    for name, (fn, arg, work, unit) in cases.items():
+    for fn, arg, _, _ in cases.values():
         jax.block_until_ready(fn(arg))  # compile
-        median = median_times_alternating({name: fn}, arg, repeats=repeats)[name]
-        rows.append({"part": name, "ns": median / work * 1e9, "unit": unit})
+    times = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, (fn, arg, _, _) in cases.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(arg))
+            times[name].append(time.perf_counter() - t0)
+    rows = []
+    for name, (_, _, work, unit) in cases.items():
+        rows.append({"part": name, "ns": float(np.median(times[name])) / work * 1e9, "unit": unit})
         print(f"{name}: {rows[-1]['ns']:.2f} ns per {unit}", flush=True)
     return rows
 
@@ -143,13 +152,11 @@ def main(argv=None) -> None:
     rows = run(args.passes, args.repeats)
     load1 = os.getloadavg()
     body = (
-        f"Measured {date.today().isoformat()} on {machine()} ({versions()}), `python -m "
-        f"bench.pass_parts --passes {args.passes} --repeats {args.repeats}`, one process; "
-        f"load average (1 / 5 / 15 min) {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
-        f"before and {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. The standard "
-        "scene's 16x4x4 block (1280 tets, 38 colours), 40 bodies, positions moved 3 mm at "
-        "random, float32; medians. What the formulation does about each row is in "
-        "docs/performance.md.\n\n" + table(rows) + "\n")
+        measured(f"python -m bench.pass_parts --passes {args.passes} --repeats {args.repeats}",
+                 load0, load1)
+        + " One process. The standard scene's 16x4x4 block (1280 tets, 38 colours), 40 "
+        "bodies, positions moved 3 mm at random, float32; medians. What the formulation "
+        "does about each row is in docs/performance.md.\n\n" + table(rows) + "\n")
     write_section(args.output, "The Gauss-Seidel pass", body)
     print(f"wrote {args.output}")
 

@@ -152,6 +152,15 @@ def versions() -> str:
             f"backend {jax.default_backend()}")
 
 
+def measured(command: str, load_before, load_after) -> str:
+    """A section's header: `Measured DATE on MACHINE (VERSIONS), `COMMAND`; load average
+    (1 / 5 / 15 min) ... before and ... after.` (`os.getloadavg()` tuples)."""
+    fmt = lambda load: " / ".join(f"{x:.2f}" for x in load)
+    return (f"Measured {date.today().isoformat()} on {machine()} ({versions()}), `{command}`; "
+            f"load average (1 / 5 / 15 min) {fmt(load_before)} before and {fmt(load_after)} "
+            "after.")
+
+
 def write_section(path: str, title: str, body: str) -> None:
     """Replace (or append) the section `## title` of a markdown file."""
     text = open(path).read() if os.path.exists(path) else "# Benchmarks\n"

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from datetime import date
 
 TET_SWEEP = ("5x2x2", "8x4x2", "16x4x4", "16x8x4", "32x8x4", "32x8x8")
 POP_SWEEP = (1, 4, 10, 40, 160, 640)
@@ -107,7 +106,7 @@ def plot(tet_rows, pop_rows, path: str, l2: int | None) -> None:
 
 
 def main(argv=None) -> None:
-    from bench.physics import machine, versions, write_section
+    from bench.physics import measured, write_section
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--work", type=float, default=5e6, help="tet-frames per case")
@@ -142,10 +141,8 @@ def main(argv=None) -> None:
     with open(os.path.splitext(args.plot)[0] + ".json", "w") as f:
         json.dump({"tets": tet_rows, "population": pop_rows}, f, indent=1)
     body = (
-        f"Measured {date.today().isoformat()} on {machine()} ({versions()}), "
-        f"`python -m bench.scaling --work {args.work:g}`; load average (1 / 5 / 15 min) "
-        f"{load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} before and "
-        f"{load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after. Per-core L2: "
+        measured(f"python -m bench.scaling --work {args.work:g}", load0, load1)
+        + " Per-core L2: "
         f"{'unknown' if l2 is None else f'{l2 / 2**20:.0f} MiB'}. The standard scene at "
         f"{args.substeps} substeps (see the module docstring); 'state' is x, v and x_prev of "
         f"one batch; 'per tet vs best' is each row's tet-substeps/s over the best row "
