@@ -32,6 +32,10 @@ why they are added rather than substituted: an elite is never lost to a step tha
 only the smoothed objective. The refinement is a separate compiled call on the host between
 generations (compiled once per mesh); it draws no random numbers, so a run with it is as
 reproducible and resumable as one without.
+
+Body option (`shape`): the caterpillar, as in the paper's section 4, or the lozenge of its
+Fig. 1 (`mesh.lozenge`, 20 x 10 x 4 cm), with the same 8 muscles placed by the same relative
+anchors (on the lozenge they run along its slanted flanks, front to back).
 """
 
 from __future__ import annotations
@@ -54,6 +58,8 @@ from softjax.coevo import schedules, schemes, strategy
 NUM_MUSCLES = 8
 FITNESSES = ("distance", "forward_distance", "steady")
 REFINES = ("none", "gradient")
+SHAPES = {"caterpillar": meshlib.caterpillar, "lozenge": meshlib.lozenge}
+"""The fixed bodies (`Config.shape`): the caterpillar of section 4 and the lozenge of Fig. 1."""
 # Fields read only by the refinement: the GA generation is compiled without them, so runs that
 # differ only in these share it.
 REFINE_FIELDS = ("refine", "refine_every", "refine_elites", "refine_steps", "refine_window")
@@ -111,6 +117,7 @@ class Config:
     refine_steps: int = 3
     refine_learning_rate: float = 0.1
     refine_window: int = 0
+    shape: str = "caterpillar"
     sim: physics.SimConfig = SIM
 
     def __post_init__(self):
@@ -119,6 +126,7 @@ class Config:
         schemes.check_positive_int("swap_every", self.swap_every)
         schemes.check_positive_int("resolution_every", self.resolution_every)
         schemes.check_choice("end_resolution", self.end_resolution, meshlib.RESOLUTIONS)
+        schemes.check_choice("shape", self.shape, SHAPES)
         schemes.check_choice("refine", self.refine, REFINES)
         schemes.check_positive_int("refine_every", self.refine_every)
         schemes.check_positive_int("refine_steps", self.refine_steps)
@@ -177,9 +185,11 @@ class State:
 
 
 @functools.lru_cache(maxsize=8)
-def body(resolution: str) -> meshlib.TetMesh:
-    """The caterpillar at `resolution`, placed on the ground (cached)."""
-    return meshlib.place_on_ground(meshlib.caterpillar(resolution))
+def body(resolution: str, shape: str = "caterpillar") -> meshlib.TetMesh:
+    """The body `shape` (`SHAPES`: the caterpillar or the paper's lozenge) at `resolution`,
+    placed on the ground (cached)."""
+    schemes.check_choice("shape", shape, SHAPES)
+    return meshlib.place_on_ground(SHAPES[shape](resolution))
 
 
 def _bounds(cfg: Config):
@@ -193,7 +203,7 @@ def num_generations(config: Config) -> int:
 
 def init(key, config: Config) -> State:
     """A fresh run: random gaits and materials, best-guess references, first mesh."""
-    mesh = body(config.schedule.stages[0])
+    mesh = body(config.schedule.stages[0], config.shape)
     pairs = jnp.asarray(meshlib.gait_material_muscles(mesh), jnp.int32)
     key_gait, key_material, key_run = jax.random.split(
         jax.random.wrap_key_data(schemes.key_data(key)), 3)
@@ -357,7 +367,8 @@ def switch_resolution(state: State, config: Config) -> State:
     old = int(state.stage)
     if stage == old:
         return state
-    old_mesh, new_mesh = body(schedule.stages[old]), body(schedule.stages[stage])
+    old_mesh = body(schedule.stages[old], config.shape)
+    new_mesh = body(schedule.stages[stage], config.shape)
     pairs = meshlib.muscles_to_mesh(np.asarray(state.pairs), old_mesh, new_mesh)
     return dataclasses.replace(state, stage=jnp.int32(stage),
                                pairs=jnp.asarray(pairs, jnp.int32))
@@ -390,7 +401,7 @@ def make_generation(config: Config):
 
     def generation(state):
         state = switch_resolution(state, config)
-        mesh = body(stages[int(state.stage)])
+        mesh = body(stages[int(state.stage)], config.shape)
         state, metrics = _compiled(state, mesh, params, swap_every, cfg=key)
         if config.refine == "none":
             return state, metrics
@@ -421,6 +432,7 @@ def best(state: State, config: Config) -> dict:
         "generation": int(state.generation),
         "fitness": float(fit),
         "resolution": config.schedule.stages[int(state.stage)],
+        "shape": config.shape,
         "gait": gaitlib.to_table(gait),
         "material": dict(zip(physics.MATERIAL_BOUNDS, map(float, np.asarray(material)),
                              strict=True)),
@@ -430,7 +442,8 @@ def best(state: State, config: Config) -> dict:
 
 def robot(best: dict, config: Config) -> schemes.Robot:
     """A `best(state, config)` dict as the robot its fitness was scored as."""
-    return schemes.Robot(body(best["resolution"]), physics.Material(**best["material"]),
+    return schemes.Robot(body(best["resolution"], config.shape),
+                         physics.Material(**best["material"]),
                          gaitlib.to_muscles(best["muscles"], gaitlib.from_table(best["gait"])),
                          None, config.sim, config.steps, getattr(fitnesslib, config.fitness))
 

@@ -1,0 +1,203 @@
+"""Does evolution move the lozenge sideways? The paper's Fig. 1, over seeds.
+
+    python -m experiments.lozenge --seeds 0 1 2 3 4 --out outputs/lozenge
+
+Rieffel et al. (2014, Fig. 1): a small lozenge-shaped robot with a fixed body and fixed
+muscles, its firing patterns evolved for locomotion, moved sideways ("side-winding") rather
+than along its long axis as expected. Here each seed is a Gait-Material run on the lozenge
+(`gait_material.Config(shape="lozenge")`, the quick preset's sizes: two populations of 12,
+20 generations, references swapped every 5, 600 steps, the low mesh, the scheme's own
+simulator settings). Its 8 fixed muscles run front to back along the lozenge's flanks, so a
+crawl along the long axis is what the layout was made for; the reference gait (the
+tail-to-head wave, `gait.peristaltic`) is that crawl.
+
+Direction: the angle of the centroid's net horizontal displacement from the long axis (x),
+0 to 90 degrees (`direction_degrees`); sideways past `SIDEWAYS_DEGREES`. The run's best
+robot (the best `gait_material.best` over its generations) is replayed alone at 1x and 4x
+the substeps (its direction must hold at 4x to count).
+
+The null: `RANDOM_GAITS` gaits drawn from the GA's initial distribution at the best-guess
+material, those that move at least `MOVED` (a direction needs a displacement). The test is
+one-sided: the binomial probability of at least as many sideways bests as found if each
+seed were sideways with the random gaits' share; and the share of means of n random angles
+(n seeds) at or above the evolved mean. One line of JSON per seed goes to `OUT/runs.jsonl`
+(a rerun skips seeds already there, so a killed run resumes); `OUT/lozenge.md` is rewritten
+from all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import outputs, robots
+from experiments.calibration import at_substeps
+from experiments.symmetry import one_sided_p, sim_summary
+from softjax import gait as gaitlib
+from softjax import mesh as meshlib
+from softjax import physics
+from softjax.coevo import fitness as fitnesslib
+from softjax.coevo import gait_material, schemes
+
+__all__ = ["MOVED", "RANDOM_GAITS", "SIDEWAYS_DEGREES", "binomial_tail", "config",
+           "direction_degrees", "evolve", "main", "random_gaits", "report"]
+
+SIDEWAYS_DEGREES = 45.0
+RANDOM_GAITS = 64
+MOVED = 0.01  # m: a displacement shorter than this has no direction worth counting
+FINER = 4
+
+
+def config() -> gait_material.Config:
+    """The lozenge run: Gait-Material at the quick preset's sizes on the lozenge."""
+    return gait_material.Config(population=12, generations=20, swap_every=5, steps=600,
+                                shape="lozenge")
+
+
+def direction_degrees(centroid) -> float:
+    """The angle of the net horizontal displacement from the long axis x, degrees in
+    [0, 90] (0: along the long axis, 90: sideways); NaN for no displacement."""
+    c = np.asarray(centroid, float)
+    dx, dy = c[-1, :2] - c[0, :2]
+    if dx == 0 and dy == 0:
+        return float("nan")
+    return math.degrees(math.atan2(abs(dy), abs(dx)))
+
+
+def _motion(robot) -> dict:
+    centroid = np.asarray(robots.rollout(robot)[0].centroid, float)
+    d = centroid[-1, :2] - centroid[0, :2]
+    return {"distance": float(np.hypot(*d)), "dx": float(d[0]), "dy": float(d[1]),
+            "angle": direction_degrees(centroid),
+            "kind": fitnesslib.locomotion(centroid, robot.sim.dt)["kind"]}
+
+
+def evolve(seed: int, cfg: gait_material.Config | None = None) -> dict:
+    """One seed's run: its best robot's motion at 1x and `FINER`x the substeps."""
+    cfg = config() if cfg is None else cfg
+    start = time.perf_counter()
+    generation = gait_material.make_generation(cfg)
+    state = gait_material.init(jax.random.key(seed), cfg)
+    best = None
+    for _ in range(cfg.generations):
+        state, _ = generation(state)
+        candidate = gait_material.best(state, cfg)
+        if best is None or candidate["fitness"] > best["fitness"]:
+            best = candidate
+    wall = time.perf_counter() - start
+    robot = gait_material.robot(best, cfg)
+    one = _motion(robot)
+    finer = _motion(at_substeps(robot, FINER * cfg.sim.substeps))
+    return {"seed": seed, "fitness": best["fitness"], "generation": best["generation"],
+            **one, "finer": finer, "gait_table": best["gait"], "material": best["material"],
+            "wall_seconds": wall, "sim": sim_summary(cfg.sim)}
+
+
+def random_gaits(cfg: gait_material.Config, count: int = RANDOM_GAITS, seed: int = 7) -> dict:
+    """`count` gaits from the GA's initial distribution at the best-guess material, and the
+    reference gait, on the lozenge: their distances and angles."""
+    mesh = gait_material.body(cfg.schedule.stages[0], cfg.shape)
+    pairs = jnp.asarray(meshlib.gait_material_muscles(mesh), jnp.int32)
+    lower, upper = gaitlib.bounds(gait_material.NUM_MUSCLES, cfg.period_min, cfg.period_max,
+                                  cfg.duty_min, cfg.duty_max)
+    gaits = gaitlib.uniform(jax.random.key(seed), count, lower, upper)
+    gaits = jnp.concatenate([gaits, gaitlib.peristaltic(mesh, pairs)[None]])
+    materials = jnp.broadcast_to(physics.Material.best_guess().as_array(),
+                                 (count + 1, len(physics.MATERIAL_BOUNDS)))
+    centroid, failed = schemes.simulate_gaits(
+        mesh, jnp.broadcast_to(pairs, (count + 1,) + pairs.shape), gaits, materials,
+        cfg.steps, cfg.sim)
+    centroid, failed = np.asarray(centroid, float), np.asarray(failed)
+    d = centroid[:, -1, :2] - centroid[:, 0, :2]
+    distance = np.hypot(d[:, 0], d[:, 1])
+    angle = np.array([direction_degrees(c) for c in centroid])
+    return {"distance": distance[:-1].tolist(), "angle": angle[:-1].tolist(),
+            "failed": failed[:-1].tolist(),
+            "reference": {"distance": float(distance[-1]), "angle": float(angle[-1])}}
+
+
+def binomial_tail(k: int, n: int, p: float) -> float:
+    """P(X >= k) for X ~ Binomial(n, p)."""
+    return float(sum(math.comb(n, j) * p ** j * (1 - p) ** (n - j) for j in range(k, n + 1)))
+
+
+def report(rows: list[dict], null: dict) -> str:
+    sim = rows[0]["sim"]
+    moved = [(d, a) for d, a, f in zip(null["distance"], null["angle"], null["failed"],
+                                       strict=True) if d >= MOVED and not f]
+    angles = np.array([a for _, a in moved])
+    share = float(np.mean(angles > SIDEWAYS_DEGREES)) if angles.size else float("nan")
+    evolved = np.array([r["angle"] for r in rows])
+    held = [r for r in rows if (r["angle"] > SIDEWAYS_DEGREES)
+            == (r["finer"]["angle"] > SIDEWAYS_DEGREES)]
+    k = int(np.sum(evolved > SIDEWAYS_DEGREES))
+    ref = null["reference"]
+    if angles.size == 0:
+        raise ValueError(f"no random gait moved {MOVED} m or more: no null direction to "
+                         f"compare with (a longer horizon is needed)")
+    lines = [
+        "# The lozenge: does evolution prefer sideways motion?", "",
+        f"{len(rows)} seeds of Gait-Material on the low lozenge (two populations of 12, 20 "
+        f"generations, 600 steps; {sim['substeps']} substeps, "
+        f"{sim['muscle_model']} muscles, viscosity {sim['viscosity']:g} m²/s). Angle: of the "
+        f"net displacement from the long axis (0 along it, 90 sideways).", "",
+        "| seed | best, cm | generation | angle, degrees | at 4x: cm / degrees | kind |",
+        "|---:|---:|---:|---:|---|---|"]
+    for r in rows:
+        f = r["finer"]
+        lines.append(f"| {r['seed']} | {100 * r['distance']:.1f} | {r['generation']} | "
+                     f"{r['angle']:.0f} | {100 * f['distance']:.1f} / {f['angle']:.0f} | "
+                     f"{r['kind']} |")
+    lines += [
+        "", f"Sideways (angle > {SIDEWAYS_DEGREES:g}): {k} of {len(rows)} bests; the side "
+            f"holds at 4x the substeps for {len(held)} of {len(rows)}. Random gaits that move "
+            f"at least {100 * MOVED:g} cm ({angles.size} of {len(null['angle'])}): "
+            f"{100 * share:.0f} % sideways, angle {angles.mean():.0f} ± {angles.std():.0f}. "
+            f"Reference wave: {100 * ref['distance']:.1f} cm at {ref['angle']:.0f} degrees.",
+        f"One-sided p (at least {k} sideways if each best were sideways with the random "
+        f"share): {binomial_tail(k, len(rows), share):.3f}; (evolved mean angle "
+        f"{evolved.mean():.0f} at or above the mean of {len(rows)} random angles): "
+        f"{one_sided_p(evolved, angles, greater=True):.3f}."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(5)))
+    parser.add_argument("--out", type=Path, default=Path("outputs/lozenge"))
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    cfg = config()
+    store = args.out / "runs.jsonl"
+    done = {row["seed"]: row for row in outputs.read_rows(store)}
+    other = sorted(s for s, row in done.items() if row.get("sim") != sim_summary(cfg.sim))
+    if other:
+        raise SystemExit(f"{store} holds seeds {other} run at other settings than "
+                         f"gait_material's own: give another --out")
+    null_path = args.out / "random.json"
+    if null_path.exists():
+        null = json.loads(null_path.read_text())
+    else:
+        null = random_gaits(cfg)
+        outputs.write_json(null_path, null)
+    for seed in args.seeds:
+        if seed in done:
+            continue
+        row = evolve(seed, cfg)
+        outputs.append_row(store, row)
+        done[seed] = row
+        print(json.dumps({k: row[k] for k in ("seed", "distance", "angle")}), flush=True)
+    text = report([done[s] for s in sorted(done)], null)
+    outputs.write_text(args.out / "lozenge.md", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
