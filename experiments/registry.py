@@ -44,9 +44,9 @@ class Stats(NamedTuple):
         replay: `replay(data, folder, factor) -> data` with the replays of `--replay K`;
             None: the option does not apply.
         replay_help: what `--replay` does here (its `--help` line).
-        trajectory: `trajectory(data) -> data` with the rollout of `--trajectory`; None: the
+        motion: `motion(data) -> data` with the rollout of `--motion`; None: the
             option does not apply.
-        trajectory_help: what `--trajectory` does here.
+        motion_help: what `--motion` does here.
     """
 
     collect: Callable[[Path], dict]
@@ -54,8 +54,8 @@ class Stats(NamedTuple):
     plot: Callable[[dict, Path], None]
     replay: Callable[[dict, Path, int], dict] | None = None
     replay_help: str = ""
-    trajectory: Callable[[dict], dict] | None = None
-    trajectory_help: str = ""
+    motion: Callable[[dict], dict] | None = None
+    motion_help: str = ""
 
 
 class Experiment(NamedTuple):
@@ -114,9 +114,9 @@ NAMES = (app_config.ORDINARY_RUN, *EXPERIMENTS)
 SINGLE_RUN = Stats(
     stats_run.single_run, stats_run.run_report, stats_run.plot_run,
     replay=stats_run.replay_last, replay_help="the last generation's best",
-    trajectory=stats_run.add_run_trajectory,
-    trajectory_help="also roll the last generation's best out over its horizon, with and "
-                    "without its muscles, and plot its distance over time")
+    motion=stats_run.add_run_motion,
+    motion_help="also roll the last generation's best out over its horizon, with and "
+                "without its muscles, and plot its distance over time")
 """`python -m experiments.stats run RUN_DIR`: one ordinary (long) run's folder."""
 
 STATS = {**{name: e.stats for name, e in EXPERIMENTS.items()}, "run": SINGLE_RUN}

@@ -32,9 +32,9 @@ normalised fitness per stage, and how many stay ahead of or fall behind the limi
 paper-scale run; it may still be going): the best fitness at milestone generations, the
 compute time, the switches, Fig. 10's fitness jumps against material changes, and with
 `--replay K` the last generation's best replayed alone at 1x and K x the substeps; with
-`--trajectory`, how far that best is from its start along its horizon, against the same body
+`--motion`, how far that best is from its start along its horizon, against the same body
 with its muscles off (`RUN_DIR/run_stats.md`; the best's material per generation over the
-fitness in `RUN_DIR/run_stats.png`, the trajectory in `RUN_DIR/run_stats_trajectory.png`).
+fitness in `RUN_DIR/run_stats.png`, the motion in `RUN_DIR/run_stats_motion.png`).
 
 The generic statistics and measurements live in `experiments.statistics`, each experiment's
 reading, report and plot in `experiments.stats_<experiment>`; this module is the command
@@ -74,8 +74,8 @@ from experiments.stats_dev_iterations import (
     plot_dev_iterations,
 )
 from experiments.stats_dev_trajectory import (
-    dev_trajectory,
     dev_trajectory_report,
+    dev_trajectory,
     past_the_limit,
     plot_dev_trajectory,
 )
@@ -89,31 +89,31 @@ from experiments.stats_resolution_scaling import (
 )
 from experiments.stats_run import (
     MILESTONES,
-    TRAJECTORY_STEPS,
+    MOTION_STEPS,
+    add_run_motion,
     add_run_replay,
-    add_run_trajectory,
-    best_trajectory,
+    best_motion,
+    motion_report,
     plot_run,
-    plot_run_trajectory,
+    plot_run_motion,
     run_report,
     single_run,
-    trajectory_report,
 )
 
 __all__ = [
     "BOOTSTRAP", "JUMP", "KEEP", "MATERIAL_CHANGE", "MATERIAL_PREFIX",
-    "MILESTONES", "REPLAYS", "STATS", "TRAJECTORY_STEPS", "add_replays", "add_run_replay",
-    "add_run_trajectory", "best_trajectory", "bootstrap_interval", "dev_iterations",
+    "MILESTONES", "REPLAYS", "STATS", "MOTION_STEPS", "add_replays", "add_run_replay",
+    "add_run_motion", "best_motion", "bootstrap_interval", "dev_iterations",
     "dev_iterations_report", "dev_trajectory", "dev_trajectory_report", "jump_sources", "main",
     "material_report", "material_transitions", "paired", "past_the_limit", "plot_dev_iterations",
-    "plot_dev_trajectory", "plot_resolution_scaling", "plot_run", "plot_run_trajectory",
+    "plot_dev_trajectory", "plot_resolution_scaling", "plot_run", "plot_run_motion",
     "replay_best", "resolution_scaling", "resolution_scaling_report", "run_report", "seed_runs",
-    "sign_flip_p", "single_run", "switch_ratios", "trajectory_report",
+    "sign_flip_p", "single_run", "switch_ratios", "motion_report",
 ]
 
 
 def _which(option: str) -> list[str]:
-    """The names whose `Stats` has `option` (`replay`, `trajectory`)."""
+    """The names whose `Stats` has `option` (`replay`, `motion`)."""
     return [name for name, entry in STATS.items() if getattr(entry, option) is not None]
 
 
@@ -128,11 +128,11 @@ def main(argv=None):
     parser.add_argument("sweep_dir", type=Path)
     parser.add_argument("--replay", type=int, metavar="K", default=None,
                         help=_option_help("replay"))
-    parser.add_argument("--trajectory", action="store_true", help=_option_help("trajectory"))
+    parser.add_argument("--motion", action="store_true", help=_option_help("motion"))
     args = parser.parse_args(argv)
     entry = STATS[args.experiment]
-    if args.trajectory and entry.trajectory is None:
-        parser.error(f"--trajectory is for {' and '.join(_which('trajectory'))}, not "
+    if args.motion and entry.motion is None:
+        parser.error(f"--motion is for {' and '.join(_which('motion'))}, not "
                      f"{args.experiment}")
     if args.replay is not None and entry.replay is None:
         parser.error(f"--replay is for {' and '.join(_which('replay'))}, not {args.experiment}")
@@ -141,8 +141,8 @@ def main(argv=None):
         raise SystemExit(f"{args.sweep_dir}: no seed has every sub-run complete yet")
     if args.replay is not None:
         data = entry.replay(data, args.sweep_dir, args.replay)
-    if args.trajectory:
-        data = entry.trajectory(data)
+    if args.motion:
+        data = entry.motion(data)
     report = entry.report(data)
     outputs.write_text(args.sweep_dir / f"{args.experiment}_stats.md", report)
     entry.plot(data, args.sweep_dir / f"{args.experiment}_stats.png")

@@ -1,12 +1,12 @@
-"""One run folder: `python -m experiments.stats run RUN_DIR [--replay K] [--trajectory]`.
+"""One run folder: `python -m experiments.stats run RUN_DIR [--replay K] [--motion]`.
 
 Reads one (long, paper-scale) run folder, which may still be going: the best fitness at
 milestone generations, the compute time, the switches, Fig. 10's fitness jumps against
 material changes, and with `--replay K` (`add_run_replay`) the last generation's best
-replayed alone at 1x and K x the substeps; with `--trajectory` (`add_run_trajectory`), how
+replayed alone at 1x and K x the substeps; with `--motion` (`add_run_motion`), how
 far that best is from its start along its horizon, against the same body with its muscles
 off (`RUN_DIR/run_stats.md`; the best's material per generation over the fitness in
-`RUN_DIR/run_stats.png`, the trajectory in `RUN_DIR/run_stats_trajectory.png`).
+`RUN_DIR/run_stats.png`, the motion in `RUN_DIR/run_stats_motion.png`).
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from experiments.statistics import (
 )
 from softjax.coevo import fitness
 
-__all__ = ["MILESTONES", "TRAJECTORY_STEPS", "add_run_replay", "add_run_trajectory",
-           "best_trajectory", "plot_run", "plot_run_trajectory", "replay_last", "run_report",
-           "single_run", "trajectory_report"]
+__all__ = ["MILESTONES", "MOTION_STEPS", "add_run_replay", "add_run_motion",
+           "best_motion", "plot_run", "plot_run_motion", "replay_last", "run_report",
+           "single_run", "motion_report"]
 
 MILESTONES = (1, 10, 25, 50, 75, 100)  # generations whose best `run_report` lists
 
@@ -41,7 +41,7 @@ def single_run(run_dir) -> dict:
     """One run folder (a paper-scale run, finished or still going): `{"run", "config",
     "rows", "last_best", "complete", "ratios", "transitions", "sources", "seeds"}`, the rows
     those of `metrics.jsonl`, `last_best` the last row of `generations.jsonl` (the last
-    generation's best, which the replay and the trajectory roll out).
+    generation's best, which the replay and the motion roll out).
 
     Raises:
         FileNotFoundError: `run_dir` has no `config.yaml`, `metrics.jsonl` or
@@ -77,7 +77,7 @@ def replay_last(data: dict, run_dir, factor: int) -> dict:
     return add_run_replay(data, factor)
 
 
-def best_trajectory(run: Path, best: dict) -> dict:
+def best_motion(run: Path, best: dict) -> dict:
     """The robot `best` (a row of `run`'s `generations.jsonl`) rolled out over its horizon
     twice, as it is and with its muscles' force set to 0 (what the body does by settling
     alone): `{"distance": f[steps + 1], "still": f[steps + 1], "dt": s}`, the horizontal
@@ -98,20 +98,20 @@ def best_trajectory(run: Path, best: dict) -> dict:
             "dt": robot.sim.dt, "locomotion": fitness.locomotion(moving, robot.sim.dt)}
 
 
-TRAJECTORY_STEPS = (60, 240, 1000, 2000, 4000, 8000)  # steps at which `run_report` says how far
+MOTION_STEPS = (60, 240, 1000, 2000, 4000, 8000)  # steps at which `run_report` says how far
 
 
-def add_run_trajectory(data: dict, trajectory=best_trajectory) -> dict:
-    """`data` (from `single_run`) with `"trajectory"` (`best_trajectory`) of its last
+def add_run_motion(data: dict, motion=best_motion) -> dict:
+    """`data` (from `single_run`) with `"motion"` (`best_motion`) of its last
     generation's best: does it move steadily, or is its distance a transient?"""
     best = data["last_best"]
-    return {**data, "trajectory": trajectory(data["run"], best),
-            "trajectory_generation": best["generation"]}
+    return {**data, "motion": motion(data["run"], best),
+            "motion_generation": best["generation"]}
 
 
-def trajectory_report(t: dict, generation) -> list[str]:
+def motion_report(t: dict, generation) -> list[str]:
     d, still, dt = np.asarray(t["distance"]), np.asarray(t["still"]), t["dt"]
-    steps = [k for k in TRAJECTORY_STEPS if k < d.size] + [d.size - 1]
+    steps = [k for k in MOTION_STEPS if k < d.size] + [d.size - 1]
     half = d.size // 2
     speed = (d[-1] - d[half]) / ((d.size - 1 - half) * dt)
     return ["", f"Generation {generation}'s best along its horizon: "
@@ -131,11 +131,11 @@ def _locomotion_text(loco: dict | None) -> str:
             f"{mm(loco['second_half'])} of its {mm(loco['distance'])} mm: a {loco['kind']}.")
 
 
-def plot_run_trajectory(data: dict, path) -> None:
+def plot_run_motion(data: dict, path) -> None:
     """The last best's distance from its start over time, and the body's without muscles."""
     import matplotlib.pyplot as plt
 
-    t = data["trajectory"]
+    t = data["motion"]
     seconds = np.arange(len(t["distance"])) * t["dt"]
     fig, ax = plt.subplots(figsize=(7, 3.4))
     ax.plot(seconds, 1000 * np.asarray(t["distance"]), lw=0.8, label="the evolved robot")
@@ -143,7 +143,7 @@ def plot_run_trajectory(data: dict, path) -> None:
             label="the same body, muscles off")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("distance from the start (mm)")
-    ax.set_title(f"Generation {data['trajectory_generation']}'s best over its horizon")
+    ax.set_title(f"Generation {data['motion_generation']}'s best over its horizon")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -197,15 +197,15 @@ def run_report(data: dict) -> str:
         k = data["sources"].count("material")
         lines.append(f"Of the {len(data['sources'])} jumps, {k} were the material "
                      f"population's best, {len(data['sources']) - k} the gait population's.")
-    if data.get("trajectory"):
-        lines += trajectory_report(data["trajectory"], data["trajectory_generation"])
+    if data.get("motion"):
+        lines += motion_report(data["motion"], data["motion_generation"])
     return "\n".join(lines) + "\n"
 
 
 def plot_run(data: dict, path) -> None:
     """Fig. 10 for the run: the best's material per generation over the fitness (and with a
-    trajectory, `plot_run_trajectory` beside it, `*_trajectory.png`)."""
+    motion, `plot_run_motion` beside it, `*_motion.png`)."""
     outputs.plot_materials(data["rows"], path)
-    if data.get("trajectory"):
+    if data.get("motion"):
         path = Path(path)
-        plot_run_trajectory(data, path.with_name(f"{path.stem}_trajectory{path.suffix}"))
+        plot_run_motion(data, path.with_name(f"{path.stem}_motion{path.suffix}"))

@@ -1,10 +1,12 @@
-"""RESULTS.md's findings of the developmental scheme (Figs. 14 and 17, toppling), asserted
-as statistics over seeds (all `-m slow`).
+"""RESULTS.md's findings, asserted as statistics over seeds (all `-m slow`): the gait schemes
+at the contractile default (the quick-scale crawl, Fig. 7's symmetry, the lozenge, gradients
+against evolution) and the developmental scheme (Figs. 14 and 17, toppling).
 
 Each test reruns the experiment RESULTS.md quotes, at its scale and through the same code
-(the Hydra app for Figs. 14 and 17, `experiments.toppling` for toppling), and asserts the
-finding as RESULTS states it over seeds, not one seed's number. Runs go to pytest's
-temporary folders; nothing here writes docs.
+(the Hydra app for sweeps, the `experiments.*` module otherwise), and asserts the finding as
+RESULTS states it over seeds, with the margins it claims, not one seed's number: runs are
+bitwise only on one machine, so a seed's number can move on another CPU, the finding should
+not. Runs go to pytest's temporary folders; nothing here writes docs.
 """
 
 from __future__ import annotations
@@ -31,6 +33,59 @@ def _sweep(tmp_path: Path, seeds, *overrides: str, timeout: int) -> Path:
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return sweep
+
+
+# RESULTS.md, "Both gait schemes crawl, converged in the step (quick preset, 5 seeds each)":
+# at the quick scale, Gait-Material's run bests move 0.70-0.75 body lengths in 10 s on seeds
+# 0-4, keep 98-100 % at 4x the substeps, are gaits (not transients), on stiff evolved
+# materials (stretching stiffness 0.97-0.99). About 8 min a seed on one core.
+GAIT_MATERIAL_SEEDS = (0, 1, 2, 3, 4)
+
+
+def test_gait_material_evolves_a_crawl_converged_in_the_step(tmp_path):
+    from experiments import outputs, statistics, stats_run
+    from experiments.stats_resolution_scaling import KEEP
+    from softjax.coevo import gait_material
+
+    sweep = _sweep(tmp_path, GAIT_MATERIAL_SEEDS, "scheme=gait_material", timeout=5400)
+    runs = statistics.seed_runs(sweep)
+    assert len(runs) == len(GAIT_MATERIAL_SEEDS), runs
+    body = np.asarray(gait_material.body("low").vertices)
+    length = float(np.ptp(body[:, 0]))
+    rows = []
+    for run in runs:
+        best = max(outputs.read_rows(run / "generations.jsonl"), key=lambda r: r["fitness"])
+        one, four = statistics.replay_best(run, 4, best)
+        kind = stats_run.best_motion(run, best)["locomotion"]["kind"]
+        rows.append((one / length, four / one, kind, best["material"]["stretching_stiffness"]))
+    n = len(rows)
+    # half a body length or more in 10 s on most seeds (RESULTS: 5 of 5, at 0.70 or more)
+    assert sum(r[0] >= 0.5 for r in rows) >= n - 1, rows
+    # every best converged in the step and a gait, on stiff evolved materials
+    assert all(r[1] >= KEEP for r in rows), rows
+    assert sum(r[2] == "gait" for r in rows) >= n - 1, rows
+    assert sum(r[3] >= 0.9 for r in rows) >= n - 1, rows
+
+
+# Fig. 7 (RESULTS.md, "Fig. 7: Gait-Muscle attachments are not more symmetric than random
+# ones"): over seeds 0-4 the evolved mirror error's mean (0.554) is not below random
+# layouts' (0.584 ± 0.099), one-sided p = 0.26, while every run climbs. About 4 min a seed.
+SYMMETRY_SEEDS = (0, 1, 2, 3, 4)
+
+
+def test_gait_muscle_attachments_are_not_more_symmetric_than_random():
+    from experiments import symmetry
+    from softjax import mesh as meshlib
+    from softjax.coevo import gait_muscle
+
+    rows = [symmetry.evolve(seed) for seed in SYMMETRY_SEEDS]
+    body = gait_muscle.body("low")
+    random = np.array([meshlib.mirror_pairs_error(body.mesh, p)
+                       for p in symmetry.random_layouts(body)])
+    evolved = np.array([r["mirror_error"] for r in rows])
+    assert all(r["best_fitness"] > r["first_best"] for r in rows), rows
+    # not significantly more symmetric than chance (a finding of no effect: p well above 0.05)
+    assert symmetry.one_sided_p(evolved, random) > 0.05, (evolved, random.mean())
 
 
 # Fig. 14 at the quick scale (RESULTS.md, "Fig. 14 (growth iterations): more iterations go

@@ -11,7 +11,7 @@ STEPS = 4000  # the paper's developmental horizon
 PERIOD = 200  # the paper's stiffness-cycle period
 
 
-def _trajectory(x_of_t, y_of_t=None, z=0.05):
+def _path(x_of_t, y_of_t=None, z=0.05):
     t = np.arange(STEPS + 1, dtype=float)
     x = x_of_t(t)
     y = np.zeros_like(t) if y_of_t is None else y_of_t(t)
@@ -28,7 +28,7 @@ def _crawl(total=0.1):
 
 
 def test_toppling_scores_below_steady_crawl_although_distance_says_equal():
-    topple, crawl = _trajectory(_topple()), _trajectory(_crawl())
+    topple, crawl = _path(_topple()), _path(_crawl())
     # Plain distance cannot tell them apart: both end 0.1 m from where they started.
     assert np.isclose(fitness.distance(topple), 0.1, rtol=1e-5)
     assert np.isclose(fitness.distance(crawl), 0.1, rtol=1e-5)
@@ -41,7 +41,7 @@ def test_toppling_scores_below_steady_crawl_although_distance_says_equal():
 def test_a_topple_anywhere_is_filtered_out_of_a_crawl(start):
     # A fall straddling a cycle boundary (150..250) spans two cycles; still rejected. The
     # crawl's own 0.05 m survives unchanged, whatever the topple adds.
-    body = _trajectory(lambda t: _crawl(0.05)(t) + _topple(start)(t))
+    body = _path(lambda t: _crawl(0.05)(t) + _topple(start)(t))
     assert np.isclose(fitness.cycle_distance(body), 0.05, rtol=1e-3)
     assert np.isclose(fitness.distance(body), 0.15, rtol=1e-4)
 
@@ -49,7 +49,7 @@ def test_a_topple_anywhere_is_filtered_out_of_a_crawl(start):
 def test_steady_straight_motion_scores_its_distance():
     # Diagonal, with a ratcheting wobble inside every cycle that a cycle sample cannot see.
     wobble = lambda t: 0.01 * np.sin(2 * np.pi * t / PERIOD)
-    body = _trajectory(lambda t: 0.3 * t / STEPS + wobble(t), lambda t: -0.4 * t / STEPS)
+    body = _path(lambda t: 0.3 * t / STEPS + wobble(t), lambda t: -0.4 * t / STEPS)
     assert np.isclose(fitness.distance(body), 0.5, rtol=1e-5)
     assert np.isclose(fitness.cycle_distance(body), 0.5, rtol=1e-4)
     assert np.isclose(fitness.cycle_distance(body, filter="none"), 0.5, rtol=1e-4)
@@ -66,7 +66,7 @@ def test_vertical_motion_does_not_count():
 def test_linear_low_pass_does_not_reject_toppling():
     # The reason for the median: a unit-gain linear filter keeps the sum of its input, so
     # the early topple keeps nearly all its 0.1 m while the late crawl is cut by the delay.
-    topple, crawl = _trajectory(_topple()), _trajectory(_crawl())
+    topple, crawl = _path(_topple()), _path(_crawl())
     t_score = fitness.cycle_distance(topple, filter="exponential", alpha=0.2)
     c_score = fitness.cycle_distance(crawl, filter="exponential", alpha=0.2)
     assert t_score > c_score
@@ -80,26 +80,26 @@ def test_running_median_rejects_short_bursts_and_passes_steps():
 
 
 def test_failed_rollouts_score_minus_infinity_and_rank_last():
-    good = _trajectory(_crawl())
+    good = _path(_crawl())
     broken = good.at[1234, 0].set(jnp.nan)
     scores = jnp.stack([
         fitness.cycle_distance(broken),
         fitness.cycle_distance(good),
         fitness.distance(good, failed=True),
-        fitness.distance(_trajectory(lambda t: 0 * t)),
+        fitness.distance(_path(lambda t: 0 * t)),
     ])
     assert np.isneginf(scores[0]) and np.isneginf(scores[2])
     assert list(np.asarray(operators.rank_order(scores))[-2:]) == [0, 2]
 
 
 def test_batched_under_jit_and_vmap():
-    bodies = jnp.stack([_trajectory(_crawl(d)) for d in (0.0, 0.1, 0.2)])
+    bodies = jnp.stack([_path(_crawl(d)) for d in (0.0, 0.1, 0.2)])
     scores = jax.jit(jax.vmap(fitness.cycle_distance))(bodies)
     np.testing.assert_allclose(scores, [0.0, 0.1, 0.2], rtol=1e-4, atol=1e-7)
 
 
 def test_bad_arguments_raise():
-    body = _trajectory(_crawl())
+    body = _path(_crawl())
     with pytest.raises(ValueError, match="filter"):
         fitness.cycle_distance(body, filter="butterworth")
     with pytest.raises(ValueError, match="window"):

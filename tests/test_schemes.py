@@ -4,19 +4,18 @@ registry entry (improvement, schedule timing, determinism, exact resume, no reco
 
 import dataclasses
 import json
-import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from experiments.stats_resolution_scaling import KEEP
 from softjax import compiler, physics
 from softjax import mesh as meshlib
 from softjax.coevo import (
     SCHEMES,
     developmental,
-    fitness,
     gait_material,
     gait_muscle,
     schedules,
@@ -449,72 +448,7 @@ def test_registry_best_is_printable(runs, name):
         np.testing.assert_allclose(robot.muscles.period, [g["period"] for g in out["gait"]])
 
 
-# ------------------------------------------------------------------ slow scientific runs
-# The slow runs' tables go to outputs/slow_tests/ (ignored by git), one file per test, for a
-# person to carry into RESULTS.md with its context; a test never edits the tracked docs.
-SLOW_RESULTS = pathlib.Path(__file__).resolve().parents[1] / "outputs" / "slow_tests"
-
-
-def _write_result(title: str, lines: list[str]):
-    SLOW_RESULTS.mkdir(parents=True, exist_ok=True)
-    name = "".join(c if c.isalnum() else "_" for c in title.lower()).strip("_")
-    (SLOW_RESULTS / f"{name}.md").write_text(f"## {title}\n" + "\n".join(lines) + "\n")
-
-
-SYMMETRY_SEEDS = (0, 1, 2, 3)  # 2-3 min each on 2 cores
-
-
-@pytest.mark.slow
-def test_gait_muscle_symmetry_of_evolved_attachments():
-    # RESULTS.md's finding over 8 seeds: evolved layouts are no more mirror-symmetric than
-    # random ones (p = 0.24). Here over 4 seeds, by the same statistic (experiments.symmetry):
-    # every run climbs, and the evolved mean is not below random layouts' at p < 0.05.
-    from experiments import symmetry
-
-    rows = [symmetry.evolve(seed) for seed in SYMMETRY_SEEDS]
-    body = gait_muscle.body("low")
-    random = np.array([meshlib.mirror_pairs_error(body.mesh, p)
-                       for p in symmetry.random_layouts(body)])
-    evolved = np.array([r["mirror_error"] for r in rows])
-    p = symmetry.one_sided_p(evolved, random)
-    hand = meshlib.mirror_pairs_error(body.mesh, np.asarray(body.initial))
-    _write_result("gait_muscle: bilateral symmetry of evolved attachments",
-                  symmetry.report(rows, random, hand).splitlines())
-    assert all(r["best_fitness"] > r["first_best"] for r in rows), rows
-    assert p > 0.05, (evolved, random.mean(), p)
-
-
-@pytest.mark.slow
-def test_gait_material_evolved_vs_best_guess_material():
-    from experiments.calibration import slow_test_config
-
-    config = slow_test_config("gait_material", gait_material.Config().sim)
-    entry = SCHEMES["gait_material"]
-    state, history = entry.run(jax.random.key(1), config)
-    mesh = gait_material.body("low")
-    gait = state.gait.best
-    guess = jnp.asarray(history[0]["ref_material"])  # Material.best_guess()
-    materials = jnp.stack([state.material.best, guess])
-    pairs = jnp.broadcast_to(state.pairs, (2,) + state.pairs.shape)
-    centroid, failed = schemes.simulate_gaits(mesh, pairs, jnp.stack([gait, gait]), materials,
-                                              config.steps, config.sim)
-    evolved_fit, guess_fit = (float(x) for x in
-                              jax.vmap(fitness.distance)(centroid, failed))
-    names = list(physics.MATERIAL_BOUNDS)
-    _write_result("gait_material: evolved vs best-guess material", [
-        f"config: population {config.population}, {config.generations} generations, swap "
-        f"every {config.swap_every}, {config.steps} steps, low caterpillar, seed 1.",
-        f"simulator: {config.sim.substeps} substeps, {config.sim.muscle_force:g} N muscles "
-        "(`gait_material.SIM`).",
-        "evolved material: " + ", ".join(
-            f"{n} {v:.3f}" for n, v in zip(names, np.asarray(state.material.best),
-                                           strict=True)),
-        f"best gait with evolved material: {evolved_fit:.4f} m; with best-guess material: "
-        f"{guess_fit:.4f} m.",
-    ])
-    assert evolved_fit >= guess_fit
-
-
+# ------------------------------------------------------------------ slow runs
 @pytest.mark.slow
 def test_developmental_trajectory_fitness_is_the_max_over_stages():
     base = dict(population=6, generations=2, iterations=4, max_tets=64, steps=250,
@@ -606,4 +540,4 @@ def test_evolved_gait_survives_finer_time_steps_at_the_default_sim(name, seed):
     if name != "developmental":  # its seed 0 finds nothing better than generation 0's best
         assert row["best_evolved"] > row["best_gen0"]
     for k in calibration.REPLAY_FACTORS:
-        assert row[f"at_{k}x"] > 0.8 * row["replayed"], row
+        assert row[f"at_{k}x"] > KEEP * row["replayed"], row

@@ -168,21 +168,21 @@ def test_one_long_run_reports_milestones_time_jumps_and_its_replay(tmp_path):
     assert "3 raised the best fitness" in report and "in 2 of them (67 %)" in report
     with pytest.raises(ValueError, match="replay factor"):
         stats.add_run_replay(data, 1, replay=replay)
-    # a trajectory that gains 2 mm at 1 mm/s in its first 2 s (120 steps at 60 Hz) and then
+    # a motion that gains 2 mm at 1 mm/s in its first 2 s (120 steps at 60 Hz) and then
     # stands still for 240 steps; without muscles it settles 0.5 mm
     d = np.concatenate([np.linspace(0, 2e-3, 121), np.full(240, 2e-3)])
 
-    def trajectory(path, best):
+    def motion(path, best):
         assert path == run and best["generation"] == 12
         return {"distance": d, "still": np.full(d.size, 5e-4), "dt": 1 / 60}
 
-    with_trajectory = stats.add_run_trajectory(data, trajectory=trajectory)
-    report = stats.run_report(with_trajectory)
+    with_motion = stats.add_run_motion(data, motion=motion)
+    report = stats.run_report(with_motion)
     assert "1.00 mm at step 60, 2.00 mm at step 240, 2.00 mm at step 360" in report
     assert "over the second half it gains 0.00 mm (0.0000 mm/s" in report
     assert "settles 0.50 mm" in report
-    stats.plot_run(with_trajectory, tmp_path / "run_stats.png")
-    assert (tmp_path / "run_stats_trajectory.png").stat().st_size > 0
+    stats.plot_run(with_motion, tmp_path / "run_stats.png")
+    assert (tmp_path / "run_stats_motion.png").stat().st_size > 0
     with pytest.raises(FileNotFoundError, match="no config.yaml"):
         stats.single_run(tmp_path)
     (run / "metrics.jsonl").unlink()

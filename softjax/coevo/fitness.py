@@ -1,8 +1,8 @@
-"""Fitness of a rollout, computed from its centroid trajectory alone.
+"""Fitness of a rollout, computed from its centroid path alone.
 
 Every function here takes the per-step centroid `f32[num_steps + 1, 3]` of one rollout
 (`physics.Rollout.centroid`, metres; z up, ground at z = 0), so fitness needs no physics
-and is tested on synthetic trajectories. Batch with `jax.vmap`. A failed rollout (`failed`
+and is tested on synthetic paths. Batch with `jax.vmap`. A failed rollout (`failed`
 set, or a non-finite centroid) scores `FAILED` (-inf), which every selection operator in
 `softjax.coevo.operators` ranks last.
 
@@ -10,7 +10,7 @@ Gait fitness (paper sections 3 and 4): the horizontal distance of the centroid b
 first and the last step (`distance`, the paper's). `steady` scores only sustained motion:
 the least-squares horizontal velocity after a settle time, times the time it is measured
 over, so that a lean or a finish timed on an upswing earns almost nothing, and `locomotion`
-says of a trajectory whether it is a gait or a transient.
+says of a path whether it is a gait or a transient.
 
 Developmental fitness (paper section 5.3): "the displacement vector over each [stiffness]
 cycle recorded ... passed through a low-pass filter, which effectively ignores short term
@@ -115,14 +115,14 @@ def steady(centroid, failed=None, settle: int = STEADY_SETTLE) -> Array:
     return _or_failed(_norm(slope) * (n - settle), c, failed)
 
 
-# `locomotion`'s rule: a trajectory is a gait when its second half carries at least this share
+# `locomotion`'s rule: a path is a gait when its second half carries at least this share
 # of its distance and it moves at least `GAIT_MIN_DISTANCE` (m).
 GAIT_SECOND_HALF = 0.4
 GAIT_MIN_DISTANCE = 0.002
 
 
 def locomotion(centroid, dt: float, settle: int = STEADY_SETTLE) -> dict:
-    """How a trajectory moves (host): `{"distance", "second_half", "steady_speed",
+    """How a centroid path moves (host): `{"distance", "second_half", "steady_speed",
     "steady_distance", "kind"}`, metres and m/s. `second_half` is the horizontal distance
     covered from the middle step to the end, projected on the whole run's direction;
     `kind` is "gait" when the second half carries at least `GAIT_SECOND_HALF` of the
