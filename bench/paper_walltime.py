@@ -113,7 +113,8 @@ def main(argv=None) -> None:
         measured(f"python -m bench.paper_walltime --cases {' '.join(args.cases)} "
                  f"--generations {args.generations}", load0, load1)
         + f" The process ran on {len(os.sched_getaffinity(0))} of the machine's "
-        f"{os.cpu_count()} cores. The paper's Gait-Material setting: population 40, 2 x 40 rollouts a generation "
+        f"{os.cpu_count()} cores. The paper's Gait-Material setting: population 40, "
+        "2 x 40 rollouts a generation "
         f"(gaits and materials), gait-material's default `SimConfig` "
         f"({gait_material.SIM.substeps} substeps a frame of 1/60 s unless the row says "
         "otherwise, Gauss-Seidel, float32), extrapolated to 100 generations of 8000 steps (module "
