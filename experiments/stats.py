@@ -74,8 +74,8 @@ from experiments.stats_dev_iterations import (
     plot_dev_iterations,
 )
 from experiments.stats_dev_trajectory import (
-    dev_trajectory_report,
     dev_trajectory,
+    dev_trajectory_report,
     past_the_limit,
     plot_dev_trajectory,
 )
