@@ -4,7 +4,8 @@ Coulomb's sliding law, checkpointed against plain, truncated windows, and gradie
 Compilation dominates the cost here (15-30 s of CPU per value-and-gradient, whatever the
 mesh or horizon), so each module-level function below is compiled once and shared: an x64
 value-and-gradient of the distance (plain, and checkpointed), the x64 distance through
-`physics.simulate`, and one batched refinement: about 95 s of CPU in all. The truncated-window
+`physics.simulate`, one batched refinement, and a short one checkpointed and plain: about
+150 s of CPU in all. The truncated-window
 test compiles two more and runs with `-m slow`.
 """
 
@@ -249,6 +250,33 @@ def test_truncated_windows_credit_only_their_own_steps():
     expected = -whole * G * tau**2 / 2 - v_end**2 / (2 * mu**2 * G)
     assert summed[1][2] == pytest.approx(expected, rel=0.15)
     assert abs(summed[1][2]) < 0.5 * abs(full[3][2])  # well short of the exact gradient
+
+
+def test_a_checkpointed_refinement_of_a_batch_is_the_plain_one():
+    # The refinement's case (`gait_material`, refine="gradient", horizons past 100 steps):
+    # elites batched in the population layout, whose Gauss-Seidel pass is unrolled under a
+    # custom_jvp, and the rollout checkpointed in segments. Staged out by the checkpoint, the
+    # custom_jvp's function argument once kept a bool tracer (the tet mask) in its closure
+    # and the derivative failed with a leaked tracer. Checkpointed, the refined batch is the
+    # plain one, to float32 rounding.
+    mesh = _mesh(jnp.float32)
+    pairs = jnp.asarray(_pairs(mesh))
+    gaits = jnp.asarray(np.stack([GAIT, GAIT[::-1]]), jnp.float32)
+    materials = jnp.asarray(np.stack([MATERIAL, [0.5, 0.6, 0.9, 0.2]]), jnp.float32)
+
+    def refine(every):
+        return gradient.refine_elites(gaits, materials, mesh, pairs, 24, steps=1,
+                                      learning_rate=0.1, checkpoint_every=every, config=SMOOTH)
+
+    plain, ckpt = refine(None), refine(8)
+    d_plain, d_ckpt = np.asarray(plain[2]["distance"]), np.asarray(ckpt[2]["distance"])
+    assert np.all(d_plain > 5e-5)  # the muscles move the blocks (0.1-0.4 mm)
+    np.testing.assert_allclose(d_ckpt, d_plain, rtol=1e-3, atol=1e-6)
+    assert np.all(np.asarray(plain[2]["grad_norm"]) > 0)
+    # float32 derivatives carry rounding noise (docs/physics.md): the norms agree to 1 %
+    np.testing.assert_allclose(ckpt[2]["grad_norm"], plain[2]["grad_norm"], rtol=1e-2)
+    np.testing.assert_allclose(ckpt[0], plain[0], rtol=1e-3)  # after one Adam step
+    np.testing.assert_allclose(ckpt[1], plain[1], rtol=1e-3)
 
 
 # ------------------------------------------------------------------ the optimiser

@@ -129,8 +129,31 @@ def gauss_seidel(model: Model, a, update):
         return _sweep(colour, a, table, (), 1)
     # the custom_jvp differentiates its explicit arguments only: the step's closure is
     # made explicit (`consts`)
-    converted, consts = jax.closure_convert(colour, a, table[0])
+    converted, consts = _closure_convert(colour, a, table[0])
     return _unrolled_sweep(converted, a, table, *consts)
+
+
+def _closure_convert(fun, *example):
+    """`(converted, consts)`: `fun` as a function of its arguments and then of every value it
+    closes over (`consts`), itself closing over none.
+
+    `jax.closure_convert` hoists only the closed-over values that can carry a tangent; a
+    bool or int tracer (a tet mask, the tet indices) stays in the converted function, and
+    a `custom_jvp`'s function argument that closes over a tracer leaks it when the call is
+    staged out and differentiated later, as under `jax.checkpoint` (jax-ml/jax#14009 and
+    #20889). Here every constant of the traced `fun` is hoisted.
+    """
+    closed, out_shape = jax.make_jaxpr(fun, return_shape=True)(*example)
+    jaxpr, num_consts = closed.jaxpr, len(closed.consts)
+    out_tree = jax.tree.structure(out_shape)
+
+    def converted(*args_and_consts):
+        split = len(args_and_consts) - num_consts
+        args, consts = args_and_consts[:split], args_and_consts[split:]
+        out = jax.core.eval_jaxpr(jaxpr, consts, *jax.tree.leaves(args))
+        return jax.tree.unflatten(out_tree, out)
+
+    return converted, list(closed.consts)
 
 
 def jacobi(model: Model, a, update):
