@@ -4,17 +4,19 @@
 
 Rieffel et al. (2014, Fig. 1): a small lozenge-shaped robot with a fixed body and fixed
 muscles, its firing patterns evolved for locomotion, moved sideways ("side-winding") rather
-than along its long axis as expected. Here each seed is a Gait-Material run on the lozenge
-(`gait_material.Config(shape="lozenge")`, the quick preset's sizes: two populations of 12,
-20 generations, references swapped every 5, 600 steps, the low mesh, the scheme's own
-simulator settings). Its 8 fixed muscles run front to back along the lozenge's flanks, so a
-crawl along the long axis is what the layout was made for; the reference gait (the
-tail-to-head wave, `gait.peristaltic`) is that crawl.
+than along its long axis as expected. Here each seed evolves firing patterns alone on the
+lozenge: the gait population of a Gait-Material run (`gait_material.Config(shape="lozenge")`,
+the quick preset's sizes: 12 gaits, 20 generations, 600 steps, the low mesh, the scheme's
+own simulator settings) whose references are never swapped, so every gait is scored with the
+best-guess material, and the run's best is the best evolved gait (never the hand-made
+reference gait that Gait-Material's other population is scored with). The 8 fixed muscles
+run front to back along the lozenge's flanks, so a crawl along the long axis is what the
+layout was made for; the tail-to-head wave (`gait.peristaltic`) is that crawl.
 
 Direction: the angle of the centroid's net horizontal displacement from the long axis (x),
 0 to 90 degrees (`direction_degrees`); sideways past `SIDEWAYS_DEGREES`. The run's best
-robot (the best `gait_material.best` over its generations) is replayed alone at 1x and 4x
-the substeps (its direction must hold at 4x to count).
+gait (the gait population's best over its generations) is replayed alone at 1x and 4x the
+substeps (its direction must hold at 4x to count).
 
 The null: `RANDOM_GAITS` gaits drawn from the GA's initial distribution at the best-guess
 material, those that move at least `MOVED` (a direction needs a displacement). The test is
@@ -55,10 +57,14 @@ MOVED = 0.01  # m: a displacement shorter than this has no direction worth count
 FINER = 4
 
 
+GENERATIONS = 20
+
+
 def config() -> gait_material.Config:
-    """The lozenge run: Gait-Material at the quick preset's sizes on the lozenge."""
-    return gait_material.Config(population=12, generations=20, swap_every=5, steps=600,
-                                shape="lozenge")
+    """The lozenge run: Gait-Material at the quick preset's sizes on the lozenge, its
+    references never swapped (the gaits are scored with the best-guess material)."""
+    return gait_material.Config(population=12, generations=GENERATIONS,
+                                swap_every=GENERATIONS + 1, steps=600, shape="lozenge")
 
 
 def direction_degrees(centroid) -> float:
@@ -80,23 +86,30 @@ def _motion(robot) -> dict:
 
 
 def evolve(seed: int, cfg: gait_material.Config | None = None) -> dict:
-    """One seed's run: its best robot's motion at 1x and `FINER`x the substeps."""
+    """One seed's run: its best evolved gait's motion at 1x and `FINER`x the substeps."""
     cfg = config() if cfg is None else cfg
+    if cfg.swap_every <= cfg.generations:
+        raise ValueError(f"swap_every={cfg.swap_every} must exceed generations="
+                         f"{cfg.generations}: the gaits are scored with the best-guess material")
     start = time.perf_counter()
     generation = gait_material.make_generation(cfg)
     state = gait_material.init(jax.random.key(seed), cfg)
-    best = None
-    for _ in range(cfg.generations):
+    best, fit, found = None, -np.inf, 0
+    for g in range(cfg.generations):
         state, _ = generation(state)
-        candidate = gait_material.best(state, cfg)
-        if best is None or candidate["fitness"] > best["fitness"]:
-            best = candidate
+        if float(state.gait.best_fitness) > fit:
+            best, fit, found = np.asarray(state.gait.best), float(state.gait.best_fitness), g + 1
     wall = time.perf_counter() - start
+    material = physics.Material.best_guess().as_array()
+    best = {"fitness": fit, "generation": found, "resolution": cfg.schedule.stages[0],
+            "gait": gaitlib.to_table(best), "muscles": np.asarray(state.pairs).tolist(),
+            "material": dict(zip(physics.MATERIAL_BOUNDS, map(float, np.asarray(material)),
+                                 strict=True))}
     robot = gait_material.robot(best, cfg)
     one = _motion(robot)
     finer = _motion(at_substeps(robot, FINER * cfg.sim.substeps))
     return {"seed": seed, "fitness": best["fitness"], "generation": best["generation"],
-            **one, "finer": finer, "gait_table": best["gait"], "material": best["material"],
+            **one, "finer": finer, "gait_table": best["gait"],
             "wall_seconds": wall, "sim": sim_summary(cfg.sim)}
 
 
@@ -144,8 +157,8 @@ def report(rows: list[dict], null: dict) -> str:
                          f"compare with (a longer horizon is needed)")
     lines = [
         "# The lozenge: does evolution prefer sideways motion?", "",
-        f"{len(rows)} seeds of Gait-Material on the low lozenge (two populations of 12, 20 "
-        f"generations, 600 steps; {sim['substeps']} substeps, "
+        f"{len(rows)} seeds of gaits evolved on the low lozenge at the best-guess material (12 "
+        f"gaits, {GENERATIONS} generations, 600 steps; {sim['substeps']} substeps, "
         f"{sim['muscle_model']} muscles, viscosity {sim['viscosity']:g} m²/s). Angle: of the "
         f"net displacement from the long axis (0 along it, 90 sideways).", "",
         "| seed | best, cm | generation | angle, degrees | at 4x: cm / degrees | kind |",
