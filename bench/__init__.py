@@ -1,0 +1,3 @@
+"""Benchmarks: each `python -m bench.NAME` measures one section of BENCHMARKS.md."""
+
+__all__: list[str] = []

@@ -24,6 +24,8 @@ import time
 
 from bench.physics import measured, median_times_alternating, standard_scene, write_section
 
+__all__ = ["main", "run", "table"]
+
 
 def _cases(frames: int):
     import jax

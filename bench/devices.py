@@ -23,6 +23,8 @@ from datetime import date
 
 from bench.physics import machine, standard_scene, time_jitted, versions, write_section
 
+__all__ = ["host_devices_env", "main", "run_case", "table"]
+
 
 def run_case(size: str, population: int, frames: int, repeats: int, substeps: int) -> dict:
     import jax

@@ -41,6 +41,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SEGMENT", "SUBSTEPS", "VISCOSITIES",
+           "cantilever_rows", "cost_rows", "f64", "height_loss", "main", "motion_rows", "pct",
+           "readme_gait", "render", "robots", "rollout", "sag_rows", "uncoloured", "viscosity_rows"]
+
 jax.config.update("jax_enable_x64", True)
 
 from bench.physics import machine, versions, write_section  # noqa: E402

@@ -18,6 +18,8 @@ import json
 
 from bench.physics import time_jitted
 
+__all__ = ["main", "run"]
+
 
 def run(bodies: int, frames: int, repeats: int, viscosity: float | None = None) -> dict:
     import dataclasses

@@ -31,6 +31,8 @@ from softjax import lsystem, physics
 from softjax.coevo import developmental
 from softjax.mesh import place_on_ground
 
+__all__ = ["FACTOR", "PERTURBATION", "main"]
+
 FACTOR = 4
 PERTURBATION = 1e-6  # m
 

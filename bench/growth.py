@@ -24,6 +24,8 @@ import numpy as np
 
 from bench.physics import machine, versions, write_section
 
+__all__ = ["load", "main", "report", "run"]
+
 
 def load() -> str:
     """The 1, 5 and 15 minute load averages (the machine is shared)."""

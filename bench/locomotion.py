@@ -33,6 +33,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["SOFT", "STEPS", "STIFF", "WAVES", "alike", "as_dtype", "belly_wave", "body_length",
+           "cost_table", "flank_wave", "fmt_cm", "main", "model_configs", "random_muscles",
+           "random_table", "render", "rollouts", "summary", "wave_table"]
+
 jax.config.update("jax_enable_x64", True)
 
 from bench.physics import machine, versions, write_section  # noqa: E402

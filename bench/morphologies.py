@@ -30,6 +30,8 @@ from datetime import date
 
 from bench.physics import machine, time_jitted, versions, write_section
 
+__all__ = ["SIZES", "main", "padded_batch", "run"]
+
 SIZES = [(1, 1, 1), (2, 1, 1), (1, 2, 1), (2, 2, 1), (3, 1, 1), (1, 1, 2), (2, 1, 2),
          (3, 2, 1), (4, 1, 1), (2, 2, 2), (3, 2, 2), (4, 2, 1), (1, 3, 2), (4, 1, 2),
          (3, 3, 1), (4, 2, 2)]

@@ -26,6 +26,8 @@ import numpy as np
 
 from bench.physics import measured, write_section
 
+__all__ = ["PAPER_GENERATIONS", "PAPER_HOURS", "PAPER_STEPS", "main", "run", "table"]
+
 PAPER_STEPS = 8000
 PAPER_GENERATIONS = 100
 # The paper's hours for runs ending on each mesh (Table 1; "typical": 24 h).

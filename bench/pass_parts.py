@@ -23,6 +23,8 @@ import os
 
 from bench.physics import measured, standard_scene, write_section
 
+__all__ = ["main", "parts", "run", "table"]
+
 
 def _scene(population: int):
     import jax

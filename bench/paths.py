@@ -23,6 +23,8 @@ import time
 
 from bench.physics import machine, median_times_alternating, standard_scene, versions, write_section
 
+__all__ = ["main", "run", "table"]
+
 
 def _muscles(mesh, population: int, count: int = 8):
     """`count` random muscles per body with random square waves (seeded)."""

@@ -48,6 +48,14 @@ from importlib import metadata
 from bench.devices import host_devices_env
 from bench.physics import run_case, write_section
 
+__all__ = ["CASES", "CELL", "DENSITY", "DROP", "DT", "FRICTION", "HOST_DEVICES", "MUJOCO_CHUNK",
+           "MUJOCO_DAMPING", "MUJOCO_RADIUS", "MUJOCO_SUBSTEPS", "MUJOCO_THREADS", "NEWTON_DAMPING",
+           "NEWTON_ITERATIONS", "NEWTON_SUBSTEPS", "PACKAGES", "POISSON", "RUNNERS", "SETTINGS",
+           "SOFTJAX_FEWEST_SUBSTEPS", "SOFTJAX_SUBSTEPS", "SUBSTEPS", "YOUNG", "best_mujoco",
+           "load", "lscpu", "lumped_mass", "main", "mujoco_model", "ratio_table", "rest_measures",
+           "run_mujoco", "run_newton", "run_one", "run_softjax", "run_subprocess", "scene",
+           "select", "table", "tet_volumes", "timed", "uptime", "versions"]
+
 DT = 1.0 / 60.0
 CELL = 0.1
 DROP = 0.1

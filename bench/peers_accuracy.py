@@ -50,6 +50,11 @@ from bench.peers import (
 )
 from bench.physics import write_section
 
+__all__ = ["BODIES", "FRAMES", "LADDERS", "SAG", "SCENES", "TAIL", "THREADS", "TOLERANCE",
+           "accurate", "cheapest", "ladder", "ladder_table", "main", "sag_mujoco", "sag_softjax",
+           "softjax_config", "softjax_scene", "static_bracket", "time_case", "time_in_process",
+           "timed_table"]
+
 SCENES = ("16x4x4", "8x2x2")
 LADDERS = {"mujoco": (4, 5, 6, 7, 8, 10, 12, 16), "softjax": (3, 4, 6, 8, 12, 16, 24)}
 FRAMES = 300  # from the drop: every engine here is at rest by then

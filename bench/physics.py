@@ -26,6 +26,10 @@ import sys
 import time
 from datetime import date
 
+__all__ = ["POPULATIONS", "SIZES", "machine", "main", "measured", "median_times_alternating",
+           "run_case", "run_case_in_process", "standard_scene", "table", "time_jitted", "versions",
+           "write_section"]
+
 SIZES = ("8x2x2", "16x4x4", "32x8x8")
 POPULATIONS = (1, 40)
 

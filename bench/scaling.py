@@ -25,6 +25,9 @@ from __future__ import annotations
 import argparse
 import json
 
+__all__ = ["POP_MESHES", "POP_SWEEP", "TET_SWEEP", "frames_for", "l2_bytes", "main", "num_tets",
+           "plot", "run", "table"]
+
 TET_SWEEP = ("5x2x2", "8x4x2", "16x4x4", "16x8x4", "32x8x4", "32x8x8")
 POP_SWEEP = (1, 4, 10, 40, 160, 640)
 POP_MESHES = ("8x2x2", "16x4x4")

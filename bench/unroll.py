@@ -19,6 +19,8 @@ from pathlib import Path
 
 from bench.physics import machine, median_times_alternating, versions, write_section
 
+__all__ = ["ROOT", "VARIANTS", "main", "run"]
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -40,6 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["Clip", "FRAME_BYTES", "PAGE_LIMIT_BYTES", "TICK_SPACING", "TURN_ABOVE", "clip",
+           "figure", "muscle_firing", "write_html"]
+
 PAGE_LIMIT_BYTES = 10_000_000  # the most a written page may take (write_html checks it)
 FRAME_BYTES = 4_000_000  # budget for the animated data of all frames together
 TICK_SPACING = 0.05  # m between the ground lines

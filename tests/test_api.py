@@ -32,3 +32,24 @@ def test_evolve_refuses_an_unknown_scheme_or_a_foreign_config():
     config = softjax.coevo.SCHEMES["gait_material"].Config()
     with pytest.raises(ValueError, match="takes a softjax.coevo.gait_muscle.Config"):
         softjax.evolve("gait_muscle", jax.random.key(0), config)
+
+
+def test_every_module_says_what_it_exports():
+    # each module of the library and the app lists its public names in `__all__`, and each
+    # listed name exists (bench scripts included)
+    import importlib
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    missing, unknown = [], []
+    for package in ("softjax", "experiments", "bench"):
+        for path in sorted((root / package).rglob("*.py")):
+            name = ".".join(path.relative_to(root).with_suffix("").parts)
+            name = name.removesuffix(".__init__")
+            module = importlib.import_module(name)
+            if not hasattr(module, "__all__"):
+                missing.append(name)
+                continue
+            unknown += [f"{name}.{n}" for n in module.__all__ if not hasattr(module, n)]
+    assert not missing, f"no __all__ in {missing}"
+    assert not unknown, f"__all__ names that do not exist: {unknown}"

@@ -45,6 +45,12 @@ from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
 from softjax.mesh import colouring
 
+__all__ = ["Config", "GROWN_TET_SLACK", "ITERATION_SCHEDULES", "SCHEME", "SIM", "State",
+           "TRAJECTORIES", "best", "body_sim", "colour_grown", "diversity_scores",
+           "evaluations_per_generation", "ga", "init", "iterations_at", "make_generation",
+           "num_generations", "pairwise_edit_distance", "phenotype", "record", "robot",
+           "run_generation", "score", "simulate_grown", "stage_iterations", "stiffness_cycle"]
+
 SIM = physics.presets.GROWN
 """The developmental scheme's simulator settings (`physics.presets.GROWN`)."""
 

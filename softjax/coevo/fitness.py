@@ -43,6 +43,11 @@ from jax import Array
 
 from softjax.coevo.operators import FAILED
 
+__all__ = ["FILTERS", "GAIT_MIN_DISTANCE", "GAIT_SECOND_HALF", "STEADY_SETTLE",
+           "cycle_displacements", "cycle_distance", "distance", "exponential_filter",
+           "filtered_cycle_displacements", "forward_distance", "locomotion", "running_median",
+           "steady"]
+
 FILTERS = ("median", "exponential", "none")
 
 

@@ -55,6 +55,12 @@ from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
 
+__all__ = ["Config", "FITNESSES", "MATERIAL_LOWER", "MATERIAL_UPPER", "NUM_MUSCLES", "REFINES",
+           "REFINE_CHECKPOINT", "REFINE_FIELDS", "SCHEME", "SHAPES", "SIM", "State",
+           "UNCOMPILED_FIELDS", "best", "body", "evaluations_per_generation", "init",
+           "make_generation", "num_generations", "record", "refine_due", "robot", "run_generation",
+           "strategies", "switch_resolution"]
+
 NUM_MUSCLES = 8
 FITNESSES = ("distance", "forward_distance", "steady")
 REFINES = ("none", "gradient")

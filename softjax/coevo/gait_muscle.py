@@ -43,6 +43,11 @@ from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import operators as ops
 from softjax.coevo import schemes, strategy
 
+__all__ = ["ATTACHMENT_INITS", "ATTACHMENT_MUTATIONS", "Body", "Config", "FIRST", "FITNESSES",
+           "NUM_MUSCLES", "SCHEME", "SIM", "State", "best", "body", "evaluations_per_generation",
+           "evolving_at", "init", "make_generation", "num_generations", "record", "robot",
+           "run_generation", "strategies"]
+
 NUM_MUSCLES = 10
 FIRST = ("gait", "attachments")
 ATTACHMENT_MUTATIONS = ("neighbour", "surface")

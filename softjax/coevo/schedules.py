@@ -19,6 +19,9 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["RESOLUTIONS", "ResolutionSchedule", "SWITCH_COUNTS", "iterations_at",
+           "resolution_stages"]
+
 RESOLUTIONS = ("low", "medlow", "med", "high", "max")  # == softjax.mesh.RESOLUTIONS
 SWITCH_COUNTS = (0, 1, 2, 4)  # the paper's Table 1
 

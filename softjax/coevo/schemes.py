@@ -35,6 +35,10 @@ from softjax import physics, sharding
 from softjax.coevo import operators as ops
 from softjax.coevo import strategy
 
+__all__ = ["GAIT_SIM", "Plots", "Robot", "Scheme", "check_choice", "check_gait_ga",
+           "check_positive_int", "check_range", "dynamic_part", "ga_params", "key_data",
+           "population_stats", "real_ga", "simulate_gaits", "static_part", "timed", "wrap_key"]
+
 GAIT_SIM = physics.presets.GAIT
 """The gait schemes' simulator settings (`physics.presets.GAIT`): contractile muscles."""
 

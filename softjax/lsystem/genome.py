@@ -27,6 +27,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["LETTERS", "MAX_LABELS", "NUM_USED", "OPS", "OP_DISTANCE", "TABLE2", "check_genome",
+           "crossover", "edit_distance", "mutate", "parse", "random_genome", "split_seed",
+           "to_text"]
+
 RELABEL, GROW, DIVIDE, SEED = 0, 1, 2, 3
 OPS = ("relabel", "grow", "divide")
 # Labels a row of each op uses (relabel, grow, divide, seed row).

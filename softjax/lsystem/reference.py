@@ -68,6 +68,8 @@ from softjax.lsystem.spec import (
 )
 from softjax.mesh.tetmesh import TET_EDGES, TET_FACES, TetMesh, unique_edges
 
+__all__ = ["apex", "grow_reference"]
+
 # The inner octahedron's three diagonals, as pairs of the parent's local edges, and for each
 # the four other midpoints in order around it (neighbours in the ring are octahedron edges).
 _BLOCK = list(itertools.product((0, 1), repeat=3))

@@ -17,6 +17,9 @@ from jaxtyping import Array, Bool, Int
 
 from softjax.mesh.tetmesh import TetMesh
 
+__all__ = ["Capacity", "DIAGONAL_TIE", "Grown", "MERGE_TOLERANCE", "MIN_EDGE", "SEED_EDGE",
+           "seed_vertices"]
+
 SEED_EDGE = 0.1
 """Default edge length of the seed tetrahedron, metres."""
 MERGE_TOLERANCE = 1e-4

@@ -30,6 +30,9 @@ from jaxtyping import Array, Bool, Int
 
 from softjax.mesh.tetmesh import TetMesh
 
+__all__ = ["EDGE_SLACK", "NUM_COLOURS", "TET_SLACK", "colour_rows", "default_width",
+           "uncoloured_rows", "with_colouring"]
+
 # Default table sizes as a multiple of the row capacity: width = ceil(slack * capacity / C).
 # Measured at C = 48 on unpadded meshes (capacity = rows), the smallest width that colours
 # everything is, as a multiple of rows / C: tets 1.01..1.45 for 4096-tet grown bodies (where

@@ -18,6 +18,8 @@ import trimesh
 from softjax.mesh.shapes import _clean, _voxelise
 from softjax.mesh.tetmesh import TetMesh, exposed_faces
 
+__all__ = ["STL_UNITS", "from_surface", "save_pvd", "save_stl", "save_vtu", "stl_unit", "surface"]
+
 # A triangle whose area is below this fraction of its face's is degenerate. Rest positions
 # are float32 (relative rounding 6e-8, so areas of collinear points come out near 1e-7 of
 # the face's, not 0): the threshold sits above that noise and far below any real ear (a

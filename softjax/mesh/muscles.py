@@ -17,6 +17,9 @@ import numpy as np
 
 from softjax.mesh.tetmesh import TetMesh
 
+__all__ = ["caterpillar_ventral_muscles", "gait_material_muscles", "gait_muscle_initial",
+           "mirror_pairs_error", "muscles_to_mesh", "nearest_vertex", "surface_vertices"]
+
 # Lower flank, near the tops of the legs: height fraction of the bounding box, and the
 # x fractions (rear, front) of the four flank muscles, front to back. Each spans one
 # segment length (1/8 of the body), from the middle of one of the caterpillar's 8 segments

@@ -18,6 +18,11 @@ from scipy import ndimage
 
 from softjax.mesh.tetmesh import TetMesh
 
+__all__ = ["CATERPILLAR_HEIGHT", "CATERPILLAR_LEG_HEIGHT", "CATERPILLAR_LENGTH",
+           "CATERPILLAR_PITCH", "CATERPILLAR_SEGMENTS", "CATERPILLAR_WIDTH", "LOZENGE_HEIGHT",
+           "LOZENGE_LENGTH", "LOZENGE_PITCH", "LOZENGE_WIDTH", "RESOLUTIONS", "box", "caterpillar",
+           "lozenge", "voxels"]
+
 RESOLUTIONS = ("low", "medlow", "med", "high", "max")
 
 # Cube corners by local index c = dx + 2 dy + 4 dz.

@@ -19,6 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+__all__ = ["TET_EDGES", "TET_FACES", "TetMesh", "colour_constraints", "exposed_faces",
+           "orient_tets", "pad", "place_on_ground", "signed_volumes", "stack", "translate",
+           "unique_edges"]
+
 # The six edges and four faces of a tet (v0, v1, v2, v3), by local vertex index. Each face
 # is opposite the vertex it lacks and wound counter-clockwise seen from outside for a
 # positively oriented tet (det[v1-v0, v2-v0, v3-v0] > 0).

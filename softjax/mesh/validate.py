@@ -10,6 +10,8 @@ import numpy as np
 
 from softjax.mesh.tetmesh import TET_EDGES, TetMesh
 
+__all__ = ["validate"]
+
 # A tet is degenerate when |volume| < _DEGENERATE * (mean edge)^3. A regular tet has
 # volume 0.118 e^3 and the flattest tet of a voxel split 0.167 p^3 with mean edge ~1.3 p,
 # so 1e-6 flags only near-flat tets, far above float32 round-off (~1e-7 relative).

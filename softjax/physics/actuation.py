@@ -9,6 +9,9 @@ import jax.numpy as jnp
 from softjax.physics.constraints import edge_cofactors
 from softjax.physics.types import Model
 
+__all__ = ["active_rest", "drive", "muscle_accelerations", "muscle_fibres", "muscle_patches",
+           "segment_distance", "smooth_square_wave", "square_wave", "stiffness_factor"]
+
 
 def square_wave(t, period, phase, duty):
     """1.0 while a muscle fires at step `t`, else 0.0 (hard edges)."""

@@ -21,6 +21,8 @@ import jax.numpy as jnp
 
 from softjax.physics.types import Model
 
+__all__ = ["tet_any", "to_vertices", "vertex_sum"]
+
 
 def vertex_sum(model: Model, a):
     """`a` `[V, ...]` summed per body: `[B, ...]`."""

@@ -28,6 +28,10 @@ import jax.numpy as jnp
 
 from softjax.physics.types import Model
 
+__all__ = ["J_MIN", "REST_STRAIN", "RestShape", "cross", "cube_root", "displacement", "dot3",
+           "edge_cofactors", "energy_density", "multiplier_step", "rest_edges", "rest_inverse",
+           "rest_metric", "rest_shape", "sum3", "tet_terms"]
+
 
 def cross(a, b):
     """Cross product over axis -2 of `[..., 3, P]` arrays (the population innermost)."""

@@ -7,6 +7,8 @@ import jax.numpy as jnp
 
 from softjax.physics.types import Model
 
+__all__ = ["ground_contact", "project_ties", "safe_div"]
+
 
 def safe_div(num, den):
     return num / jnp.where(den > 0, den, 1.0) * (den > 0)

@@ -19,6 +19,8 @@ from softjax.physics import bodies
 from softjax.physics.constraints import cross, dot3, edge_cofactors
 from softjax.physics.types import Model
 
+__all__ = ["damp_deformation", "strain_rate_decay", "viscous_weights"]
+
 
 def _solve3(a, b):
     """`a^-1 b` for symmetric `a` `[..., 3, 3, P]` and `b` `[..., 3, P]` (cofactors)."""

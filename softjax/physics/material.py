@@ -14,6 +14,8 @@ import jax.numpy as jnp
 
 from softjax.physics.types import SimConfig
 
+__all__ = ["moduli", "young_modulus"]
+
 
 def young_modulus(stiffness, config: SimConfig):
     """Young's modulus (Pa) for a unit-less PhysX stiffness in (0, 1]."""

@@ -21,6 +21,9 @@ from softjax.physics import actuation, bodies, constraints, contact, damping
 from softjax.physics.material import moduli
 from softjax.physics.types import Model, SimState
 
+__all__ = ["Parameters", "UNROLL_COLOURS", "colour_step", "gauss_seidel", "inverted", "jacobi",
+           "position_rows", "project", "row_order", "spread_rows", "step"]
+
 
 def spread_rows(num_rows: int):
     """The rows `0 .. num_rows - 1` in an order where neighbours are far apart: row

@@ -20,6 +20,8 @@ from softjax.physics.constraints import energy_density, rest_inverse
 from softjax.physics.material import moduli
 from softjax.physics.types import Material, SimConfig
 
+__all__ = ["elastic_energy", "rest_shape"]
+
 
 def elastic_energy(mesh: TetMesh, material: Material, config: SimConfig, positions):
     """The neo-Hookean energy of the real tets at `positions` `[V, 3]`, J."""

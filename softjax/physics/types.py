@@ -17,6 +17,10 @@ from jaxtyping import Array, Bool, Float, Int
 
 from softjax.mesh.tetmesh import TetMesh
 
+__all__ = ["CONTRACTION_MAX", "MATERIAL_BOUNDS", "MUSCLE_MODELS", "Material", "Model", "Muscles",
+           "Rollout", "SOLVERS", "STATIC_CONFIG", "SimConfig", "SimState", "StiffnessCycle",
+           "is_concrete_float"]
+
 MATERIAL_BOUNDS: dict[str, tuple[float, float]] = {
     "volume_stiffness": (0.1, 1.0),
     "stretching_stiffness": (0.3, 1.0),

@@ -9,6 +9,8 @@ import numpy as np
 from softjax.mesh.tetmesh import TetMesh
 from softjax.physics.types import Muscles
 
+__all__ = ["check_mesh", "check_muscles", "check_steps"]
+
 
 def check_mesh(mesh: TetMesh):
     if not isinstance(mesh, TetMesh):
