@@ -14,7 +14,7 @@ run front to back along the lozenge's flanks, so a crawl along the long axis is 
 layout was made for; the tail-to-head wave (`gait.peristaltic`) is that crawl.
 
 Direction: the angle of the centroid's net horizontal displacement from the long axis (x),
-0 to 90 degrees (`direction_degrees`); sideways past `SIDEWAYS_DEGREES`. The run's best
+0 to 90 degrees, sideways past 45 (`softjax.gait.motion`). The run's best
 gait (the gait population's best over its generations) is replayed alone at 1x and 4x the
 substeps (its direction must hold at 4x to count).
 
@@ -48,10 +48,10 @@ from softjax import physics
 from softjax.coevo import fitness as fitnesslib
 from softjax.coevo import gait_material, schemes
 
-__all__ = ["MOVED", "RANDOM_GAITS", "SIDEWAYS_DEGREES", "binomial_tail", "config",
-           "direction_degrees", "evolve", "main", "random_gaits", "report"]
+__all__ = ["FINER", "GENERATIONS", "MOVED", "RANDOM_GAITS", "binomial_tail", "config",
+           "evolve", "main", "random_gaits", "report"]
 
-SIDEWAYS_DEGREES = 45.0
+SIDEWAYS_DEGREES = gaitlib.SIDEWAYS
 RANDOM_GAITS = 64
 MOVED = 0.01  # m: a displacement shorter than this has no direction worth counting
 FINER = 4
@@ -67,21 +67,11 @@ def config() -> gait_material.Config:
                                 swap_every=GENERATIONS + 1, steps=600, shape="lozenge")
 
 
-def direction_degrees(centroid) -> float:
-    """The angle of the net horizontal displacement from the long axis x, degrees in
-    [0, 90] (0: along the long axis, 90: sideways); NaN for no displacement."""
-    c = np.asarray(centroid, float)
-    dx, dy = c[-1, :2] - c[0, :2]
-    if dx == 0 and dy == 0:
-        return float("nan")
-    return math.degrees(math.atan2(abs(dy), abs(dx)))
-
-
 def _motion(robot) -> dict:
     centroid = np.asarray(robots.rollout(robot)[0].centroid, float)
     d = centroid[-1, :2] - centroid[0, :2]
     return {"distance": float(np.hypot(*d)), "dx": float(d[0]), "dy": float(d[1]),
-            "angle": direction_degrees(centroid),
+            "angle": gaitlib.motion(centroid)["angle"],
             "kind": fitnesslib.locomotion(centroid, robot.sim.dt)["kind"]}
 
 
@@ -130,7 +120,7 @@ def random_gaits(cfg: gait_material.Config, count: int = RANDOM_GAITS, seed: int
     centroid, failed = np.asarray(centroid, float), np.asarray(failed)
     d = centroid[:, -1, :2] - centroid[:, 0, :2]
     distance = np.hypot(d[:, 0], d[:, 1])
-    angle = np.array([direction_degrees(c) for c in centroid])
+    angle = np.array([gaitlib.motion(c)["angle"] for c in centroid])
     return {"distance": distance[:-1].tolist(), "angle": angle[:-1].tolist(),
             "failed": failed[:-1].tolist(),
             "reference": {"distance": float(distance[-1]), "angle": float(angle[-1])}}

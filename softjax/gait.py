@@ -161,6 +161,35 @@ def classify(mesh, pairs, gait) -> dict:
     return out
 
 
+# `motion`'s threshold: a net displacement more than SIDEWAYS degrees off the long axis is
+# sideways.
+SIDEWAYS = 45.0
+
+
+def motion(centroid) -> dict:
+    """The type of a body's motion from its centroid path `f[T, 3]` (host): a stated rule on
+    the net horizontal displacement from the first point to the last.
+
+    * `angle`: from the body's long axis x, degrees in [0, 90] (NaN for no displacement);
+    * `direction`: "sideways" past `SIDEWAYS`, else "along the axis";
+    * `heading`: along the axis, "head first" when the body moves to +x (its front, as in
+      `classify`), else "tail first"; None when sideways or still.
+
+    Returns `{"distance", "angle", "direction", "heading"}`, distance in the path's units."""
+    c = np.asarray(centroid, np.float64)
+    if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] < 2:
+        raise ValueError(f"centroid must have shape (T, 3) with T >= 2, got {c.shape}")
+    dx, dy = c[-1, :2] - c[0, :2]
+    distance = float(np.hypot(dx, dy))
+    if distance == 0.0:
+        return {"distance": 0.0, "angle": float("nan"), "direction": None, "heading": None}
+    angle = float(np.degrees(np.arctan2(abs(dy), abs(dx))))
+    sideways = angle > SIDEWAYS
+    return {"distance": distance, "angle": angle,
+            "direction": "sideways" if sideways else "along the axis",
+            "heading": None if sideways else ("head first" if dx > 0 else "tail first")}
+
+
 __all__ = ["ALTERNATING", "DUTY_MAX", "DUTY_MIN", "FIELDS", "IN_STEP", "PERIOD_MAX",
-           "PERIOD_MIN", "SAME_PERIOD", "WAVE", "bounds", "check_bounds", "classify",
-           "from_table", "peristaltic", "to_muscles", "to_table", "uniform"]
+           "PERIOD_MIN", "SAME_PERIOD", "SIDEWAYS", "WAVE", "bounds", "check_bounds", "classify",
+           "from_table", "motion", "peristaltic", "to_muscles", "to_table", "uniform"]

@@ -69,3 +69,32 @@ def test_muscles_not_in_left_right_pairs_are_refused(body):
     mesh, pairs, mid = body
     with pytest.raises(ValueError, match="left-right pairs"):
         gaitlib.classify(mesh, pairs[:3], gait_of(mid, lambda s, l: 0.0)[:3])
+
+
+def _path(dx, dy, steps=50):
+    t = np.linspace(0.0, 1.0, steps)[:, None]
+    return np.concatenate([t * dx, t * dy, np.full_like(t, 0.02)], 1) + [0.1, -0.2, 0.0]
+
+
+@pytest.mark.parametrize("dx, dy, direction, heading", [
+    (0.10, 0.0, "along the axis", "head first"),
+    (-0.10, 0.02, "along the axis", "tail first"),
+    (0.05, 0.049, "along the axis", "head first"),  # 44.4 degrees: just along
+    (-0.05, 0.051, "sideways", None),  # 45.6 degrees: just sideways
+    (0.0, -0.08, "sideways", None)])
+def test_motion_is_along_the_axis_or_sideways_by_the_angle_of_the_net_displacement(
+        dx, dy, direction, heading):
+    m = gaitlib.motion(_path(dx, dy))
+    assert m["direction"] == direction and m["heading"] == heading
+    assert m["distance"] == pytest.approx(np.hypot(dx, dy))
+    assert m["angle"] == pytest.approx(np.degrees(np.arctan2(abs(dy), abs(dx))))
+    # only the net displacement counts: a detour on the way changes nothing
+    wobbly = _path(dx, dy)
+    wobbly[10:40, 1] += 0.3
+    assert gaitlib.motion(wobbly) == m
+
+
+def test_motion_of_a_still_body_has_no_direction_and_bad_paths_are_refused():
+    assert gaitlib.motion(np.zeros((5, 3)))["direction"] is None
+    with pytest.raises(ValueError, match=r"shape \(T, 3\)"):
+        gaitlib.motion(np.zeros((5, 2)))

@@ -373,3 +373,35 @@ def test_a_trajectory_capacity_below_one_tet_is_refused():
 
     with pytest.raises(ValueError, match="trajectory_max_tets must be a positive int, got 0"):
         reproductions.stage_fitness(lsystem.TABLE2, developmental.Config(), 3, max_tets=0)
+
+
+def test_the_lozenge_binomial_tail_is_exact():
+    from experiments.lozenge import binomial_tail
+
+    assert binomial_tail(0, 5, 0.3) == pytest.approx(1.0)
+    assert binomial_tail(5, 5, 0.5) == pytest.approx(1 / 32)
+    assert binomial_tail(1, 5, 0.72) == pytest.approx(1 - 0.28 ** 5)
+    assert binomial_tail(4, 5, 0.5) == pytest.approx(6 / 32)
+
+
+def test_gradients_compare_each_arm_at_the_time_both_had_used():
+    from experiments import gradients
+
+    arm = {"arm": "GA", "found": [[5.0, {"fitness": 0.1}], [50.0, {"fitness": 0.2}],
+                                  [400.0, {"fitness": 0.9}]]}
+    assert gradients.best_at(arm, 360.0)["fitness"] == 0.2  # the late find does not count
+    assert gradients.best_at(arm, 50.0)["fitness"] == 0.2
+    with pytest.raises(ValueError, match="finished no generation in 1.0 s"):
+        gradients.best_at(arm, 1.0)
+    sim = {"substeps": 32, "muscle_model": "contract"}
+    rows = [{"seed": s, "budget": 360.0, "refine_every": 5, "compared_at": 361.0, "sim": sim,
+             "GA": {"best": 0.20, "finer": 0.20, "generations": 40, "refinements": 0,
+                    "wall_seconds": 361.0},
+             "GA + gradients": {"best": 0.20 + d, "finer": 0.2, "generations": 20,
+                                "refinements": 3, "wall_seconds": 420.0}}
+            for s, d in enumerate((0.01, 0.02, -0.005))]
+    text = gradients.report(rows)
+    assert "hybrid ahead on 2 of 3 seeds, behind on 1" in text
+    assert "(hybrid - GA): +0.83 cm" in text
+    with pytest.raises(ValueError, match="no seed has run yet"):
+        gradients.report([])
