@@ -5,23 +5,26 @@ find gaits that travel further than the GA alone? Over seeds, paired.
 
 Not a claim of the paper (its PhysX was not differentiable); softjax is. Each seed runs
 Gait-Material twice on the low caterpillar at the quick preset's sizes (two populations of
-12, references swapped every 5 generations, 600 steps, the scheme's own simulator settings,
-whose smoothed muscle edges make the gait differentiable): the GA alone, and the same GA
-with `refine="gradient"` (every `refine_every` generations the `refine_elites` elites of each
-population take `refine_steps` Adam steps on the exact gradient of the same fitness and
-rejoin the population beside the unchanged elites; `coevo.gait_material`). Each arm gets the
-same `budget` of wall seconds on one process, after a warm-up that compiles everything it
-calls (once a process); the arms alternate seed by seed so that a drift in the machine's
-load falls on both. Generations are whole: an arm stops at the first generation boundary
-past its budget, and the report gives each arm's time.
+12, 600 steps, the scheme's own simulator settings, whose smoothed muscle edges make the gait
+differentiable), its references never swapped, so that every gait is scored with the
+best-guess material: the GA alone, and the same GA with `refine="gradient"` (every
+`refine_every` generations the `refine_elites` elites of each population take
+`refine_steps` Adam steps on the exact gradient of the same fitness and rejoin the
+population beside the unchanged elites; `coevo.gait_material`). Each arm gets the same
+`budget` of wall seconds on one process, after a warm-up that compiles everything it calls
+(once a process); the arms alternate seed by seed so that a drift in the machine's load falls
+on both. Generations are whole: an arm stops at the first generation boundary past its
+budget, and the report gives each arm's time.
 
-Score: the best robot each arm had found (`gait_material.best` after each generation, the
-GA's own evaluation: a refined elite counts once the GA has evaluated it) at the time both
-arms had used (the shorter of their walls, so a refinement that runs past the budget buys
-nothing), replayed alone at 4x the substeps to check that neither arm harvests the time
-step's error. The test: the
-paired differences (hybrid - GA) of the run bests, their mean, bootstrap interval and exact
-two-sided sign-flip p (`experiments.statistics.paired`). One line of JSON per seed (both arms)
+Score: the best evolved gait each arm had found (`gait_material.best_gait` after each
+generation, the GA's own evaluation: a refined elite counts once the GA has evaluated it) at
+the time both arms had used (the shorter of their walls, so a refinement that runs past the
+budget buys nothing), replayed alone at 4x the substeps to check that neither arm harvests
+the time step's error. Gait-Material's own best (`gait_material.best`) is not the score: with
+the references held, it is the hand-made reference wave on the best evolved material, found
+in the first generations by both arms alike. The test: the paired differences (hybrid - GA)
+of the bests, their mean, bootstrap interval and exact two-sided sign-flip p
+(`experiments.statistics.paired`). One line of JSON per seed (both arms)
 goes to `OUT/runs.jsonl`, so a killed run resumes; `OUT/gradients.md` is rewritten.
 """
 
@@ -45,6 +48,7 @@ from softjax.coevo import gait_material
 __all__ = ["ARMS", "FINER", "best_at", "config", "main", "report", "run_arm", "run_seed"]
 
 ARMS = ("GA", "GA + gradients")
+NEVER = 10**6  # generations: the run is stopped by its budget, its references never swapped
 FINER = 4
 _WARM: set[str] = set()
 
@@ -53,7 +57,7 @@ def config(arm: str, refine_every: int = 5) -> gait_material.Config:
     """Gait-Material at the quick preset's sizes; `refine="gradient"` for the hybrid arm."""
     if arm not in ARMS:
         raise ValueError(f"arm must be one of {ARMS}, got {arm!r}")
-    return gait_material.Config(population=12, generations=10**6, swap_every=5, steps=600,
+    return gait_material.Config(population=12, generations=NEVER, swap_every=NEVER, steps=600,
                                 refine="gradient" if arm == ARMS[1] else "none",
                                 refine_every=refine_every)
 
@@ -82,7 +86,7 @@ def run_arm(seed: int, arm: str, budget: float, refine_every: int = 5) -> dict:
         state, metrics = generation(state)
         jax.block_until_ready(state)
         refinements += int(bool(metrics.get("refined", False)))
-        candidate = gait_material.best(state, cfg)
+        candidate = gait_material.best_gait(state, cfg)
         if not found or candidate["fitness"] > found[-1][1]["fitness"]:
             found.append([time.perf_counter() - start, candidate])
     return {"arm": arm, "wall_seconds": time.perf_counter() - start,
@@ -132,7 +136,8 @@ def report(rows: list[dict]) -> str:
     sim = first["sim"]
     lines = [
         "# Gradients against evolution: GA + gradients vs the GA alone, equal wall time", "",
-        f"{len(rows)} seeds; Gait-Material, low caterpillar, two populations of 12, 600 steps, "
+        f"{len(rows)} seeds; the best evolved gait of Gait-Material at the best-guess "
+        f"material, low caterpillar, two populations of 12, 600 steps, "
         f"{sim['substeps']} substeps, {sim['muscle_model']} muscles; budget "
         f"{first['budget']:.0f} s an arm; refinement every {first['refine_every']} "
         f"generations.", "",

@@ -84,17 +84,13 @@ def evolve(seed: int, cfg: gait_material.Config | None = None) -> dict:
     start = time.perf_counter()
     generation = gait_material.make_generation(cfg)
     state = gait_material.init(jax.random.key(seed), cfg)
-    best, fit, found = None, -np.inf, 0
-    for g in range(cfg.generations):
+    best = None
+    for _ in range(cfg.generations):
         state, _ = generation(state)
-        if float(state.gait.best_fitness) > fit:
-            best, fit, found = np.asarray(state.gait.best), float(state.gait.best_fitness), g + 1
+        candidate = gait_material.best_gait(state, cfg)
+        if best is None or candidate["fitness"] > best["fitness"]:
+            best = candidate
     wall = time.perf_counter() - start
-    material = physics.Material.best_guess().as_array()
-    best = {"fitness": fit, "generation": found, "resolution": cfg.schedule.stages[0],
-            "gait": gaitlib.to_table(best), "muscles": np.asarray(state.pairs).tolist(),
-            "material": dict(zip(physics.MATERIAL_BOUNDS, map(float, np.asarray(material)),
-                                 strict=True))}
     robot = gait_material.robot(best, cfg)
     one = _motion(robot)
     finer = _motion(at_substeps(robot, FINER * cfg.sim.substeps))

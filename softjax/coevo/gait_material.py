@@ -446,6 +446,23 @@ def best(state: State, config: Config) -> dict:
     }
 
 
+def best_gait(state: State, config: Config) -> dict:
+    """The gait population's best of the last evaluation with the reference material it was
+    scored with, in the form of `best` (host): the best evolved gait (`best` may instead
+    return the reference gait on an evolved material)."""
+    return {
+        "scheme": "gait_material",
+        "generation": int(state.generation),
+        "fitness": float(state.gait.best_fitness),
+        "resolution": config.schedule.stages[int(state.stage)],
+        "shape": config.shape,
+        "gait": gaitlib.to_table(state.gait.best),
+        "material": dict(zip(physics.MATERIAL_BOUNDS, map(float, np.asarray(state.ref_material)),
+                             strict=True)),
+        "muscles": np.asarray(state.pairs).tolist(),
+    }
+
+
 def robot(best: dict, config: Config) -> schemes.Robot:
     """A `best(state, config)` dict as the robot its fitness was scored as."""
     return schemes.Robot(body(best["resolution"], config.shape),
