@@ -88,6 +88,32 @@ def test_gait_muscle_attachments_are_not_more_symmetric_than_random():
     assert symmetry.one_sided_p(evolved, random) > 0.05, (evolved, random.mean())
 
 
+# RESULTS.md, "The lozenge (Fig. 1): evolved gaits do not prefer sideways motion (5 seeds)":  # noqa: E501
+# 2 of 5 evolved bests go sideways against 72 % of random gaits (p = 0.98), and every best is
+# a gait that keeps its distance at 4x the substeps. About 7 min a seed on one core.
+LOZENGE_SEEDS = (0, 1, 2, 3, 4)
+
+
+def test_evolved_lozenge_gaits_are_not_more_sideways_than_random_ones():
+    from experiments import lozenge
+    from experiments.stats_resolution_scaling import KEEP
+
+    cfg = lozenge.config()
+    null = lozenge.random_gaits(cfg)
+    rows = [lozenge.evolve(seed, cfg) for seed in LOZENGE_SEEDS]
+    moved = [a for d, a, f in zip(null["distance"], null["angle"], null["failed"], strict=True)
+             if d >= lozenge.MOVED and not f]
+    share = float(np.mean(np.array(moved) > lozenge.SIDEWAYS_DEGREES))
+    sideways = sum(r["angle"] > lozenge.SIDEWAYS_DEGREES for r in rows)
+    # random gaits mostly go sideways; evolution does not make it likelier
+    assert share > 0.5, share
+    assert lozenge.binomial_tail(sideways, len(rows), share) > 0.05, (sideways, share)
+    assert all(r["kind"] == "gait" and r["finer"]["distance"] >= KEEP * r["distance"]
+               for r in rows), rows
+    # evolved gaits go further than the random ones they start from
+    assert min(r["distance"] for r in rows) > max(null["distance"]), rows
+
+
 # Fig. 14 at the quick scale (RESULTS.md, "Fig. 14 (growth iterations): more iterations go
 # further, up to the capacity"): 3 growth iterations against 2, paired by seed, go further
 # on 5 of 5 seeds; about 2-4 min a seed on one core.
