@@ -98,3 +98,19 @@ def test_motion_of_a_still_body_has_no_direction_and_bad_paths_are_refused():
     assert gaitlib.motion(np.zeros((5, 3)))["direction"] is None
     with pytest.raises(ValueError, match=r"shape \(T, 3\)"):
         gaitlib.motion(np.zeros((5, 2)))
+
+
+def test_the_sweep_report_counts_each_type_per_cell():
+    from experiments.gait_types import report
+
+    row = dict(fitness=0.02, resolution="low", rhythm="mixed", locomotion="gait")
+    rows = [dict(row, seed=0, cell="low", switches=0, phases="mixed rhythm",
+                 direction="along the axis", heading="tail first", angle=10.0),
+            dict(row, seed=1, cell="low", switches=0, phases="mixed rhythm",
+                 direction="sideways", heading=None, angle=70.0),
+            dict(row, seed=0, cell="med", switches=1, phases="in step, to the head",
+                 direction="along the axis", heading="tail first", angle=2.0)]
+    text = report(rows)
+    assert ("| low:0 | 2 | mixed rhythm 2 | along the axis 1, sideways 1 | tail first 1 | 40 "
+            "| gait 2 |") in text
+    assert "| med:1 | 1 | in step, to the head 1 | along the axis 1 | tail first 1 | 2 |" in text
