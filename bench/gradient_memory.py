@@ -14,7 +14,8 @@ Memory: each case runs in a fresh process and reports its peak resident set size
 included): a forward rollout; the value and gradient checkpointed every 100 steps, exact and
 in 100-step windows (`window_mode="sum"`); a plain (not checkpointed) gradient at a shorter
 horizon, whose memory grows with the steps. Growth: the gradient's norm (all 28 parameters,
-raw units) against the horizon, exact and windowed at the longest.
+raw units) against the horizon, exact and windowed at the longest (checkpointed every 50
+steps past 150, which changes the gradient only by rounding).
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ __all__ = ["GROWTH_STEPS", "GROWTH_WINDOW", "MEMORY_CASES", "growth_table", "mai
 
 # (kind, resolution, steps, checkpoint_every, window): window is "sum" mode when set
 MEMORY_CASES = (("forward", "med", 8000, None, None), ("grad", "med", 8000, 100, None),
-                ("grad", "med", 8000, 100, 100), ("grad", "med", 1000, None, None))
+                ("grad", "med", 8000, 100, 100), ("grad", "med", 100, None, None),
+                ("grad", "med", 200, None, None))
 GROWTH_STEPS = {"low": (150, 600), "med": (150, 600, 2000)}
 GROWTH_WINDOW = 100
 
@@ -101,7 +103,7 @@ def _growth_child(resolution):
     horizons = GROWTH_STEPS[resolution]
     for steps in horizons:
         for window in (None, GROWTH_WINDOW) if steps == horizons[-1] else (None,):
-            every = 100 if steps > 1000 else None
+            every = 50 if steps > 150 else None  # a plain 600-step med gradient needs 26 GB
             value, grads = _value_and_grad(mesh, pairs, steps, every, window)(gait, material)
             rows.append(dict(resolution=resolution, num_steps=steps, window=window,
                              value=float(value), grad_norm=_norm(grads)))
