@@ -4,7 +4,9 @@ body's motion, compared across meshes.
     python -m experiments.gait_types SWEEP_DIR      # writes SWEEP_DIR/gait_types.md
 
 SWEEP_DIR is a Table 1 sweep (`experiment=resolution_scaling`, one job a seed, one sub-run
-a cell). Each sub-run's best (the best row of its `generations.jsonl`) is typed twice, by
+a cell). Each sub-run's last-generation best (the last row of its `generations.jsonl`, the
+robot whose fitness Table 1 reports; `--which run`: the best row of the whole run) is typed
+twice, by
 stated rules: by its phases (`softjax.gait.classify`: a common rhythm or not; left and
 right in step, offset or alternating; a wave to the head, to the tail or none) and by the
 body's motion in a replay at the run's own settings (`softjax.gait.motion`: along the long
@@ -25,7 +27,7 @@ from experiments import outputs, robots, statistics
 from softjax import gait as gaitlib
 from softjax.coevo import fitness as fitnesslib
 
-__all__ = ["main", "report", "sweep_rows", "typed"]
+__all__ = ["WHICH", "main", "report", "sweep_rows", "typed"]
 
 
 def typed(run: Path, best: dict) -> dict:
@@ -42,15 +44,22 @@ def typed(run: Path, best: dict) -> dict:
             "locomotion": fitnesslib.locomotion(centroid, robot.sim.dt)["kind"]}
 
 
-def sweep_rows(sweep: Path) -> list[dict]:
-    """One row per sub-run of the sweep: its seed, cell and types."""
+WHICH = ("last", "run")
+
+
+def sweep_rows(sweep: Path, which: str = "last") -> list[dict]:
+    """One row per sub-run of the sweep: its seed, cell and the types of its last
+    generation's best (`which="last"`) or of its best row (`"run"`)."""
+    if which not in WHICH:
+        raise ValueError(f"which must be one of {WHICH}, got {which!r}")
     rows = []
     for job in statistics.seed_runs(sweep):
         for run in sorted(p for p in (job / "runs").iterdir() if p.is_dir()):
             generations = outputs.read_rows(run / "generations.jsonl")
             if not generations:
                 raise FileNotFoundError(f"{run} has no generations.jsonl rows")
-            best = max(generations, key=lambda r: r["fitness"])
+            best = (generations[-1] if which == "last"
+                    else max(generations, key=lambda r: r["fitness"]))
             rows.append({"seed": int(job.name), "cell": run.name.rsplit("_", 1)[0],
                          "switches": int(run.name.rsplit("_", 1)[1]), **typed(run, best)})
     return rows
@@ -81,11 +90,14 @@ def report(rows: list[dict]) -> str:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("sweep", type=Path)
+    parser.add_argument("--which", choices=WHICH, default="last",
+                        help="type the last generation's bests (Table 1's) or the runs' bests")
     args = parser.parse_args(argv)
-    rows = sweep_rows(args.sweep)
-    outputs.write_json(args.sweep / "gait_types.json", rows)
+    rows = sweep_rows(args.sweep, args.which)
+    name = "gait_types" if args.which == "last" else "gait_types_run"
+    outputs.write_json(args.sweep / f"{name}.json", rows)
     text = report(rows)
-    outputs.write_text(args.sweep / "gait_types.md", text)
+    outputs.write_text(args.sweep / f"{name}.md", text)
     print(text)
 
 
