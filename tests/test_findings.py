@@ -36,13 +36,14 @@ def _sweep(tmp_path: Path, seeds, *overrides: str, timeout: int) -> Path:
 
 
 # RESULTS.md, "Both gait schemes crawl, converged in the step (quick preset, 5 seeds each)":
-# at the quick scale, Gait-Material's run bests move 0.70-0.75 body lengths in 10 s on seeds
-# 0-4, keep 98-100 % at 4x the substeps, are gaits (not transients), on stiff evolved
-# materials (stretching stiffness 0.97-0.99). About 8 min a seed on one core.
+# at the quick scale, Gait-Material's run bests (the hand-made wave on an evolved material)
+# move 0.70-0.75 body lengths in 10 s on seeds 0-4, keep 98-100 % at 4x the substeps, are
+# gaits (not transients), on stiff evolved materials (stretching stiffness 0.97-0.99). About
+# 8 min a seed on one core.
 GAIT_MATERIAL_SEEDS = (0, 1, 2, 3, 4)
 
 
-def test_gait_material_evolves_a_crawl_converged_in_the_step(tmp_path):
+def test_gait_material_bests_crawl_converged_in_the_step_on_stiff_materials(tmp_path):
     from experiments import outputs, statistics, stats_run
     from experiments.stats_resolution_scaling import KEEP
     from softjax.coevo import gait_material
