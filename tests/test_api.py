@@ -36,20 +36,30 @@ def test_evolve_refuses_an_unknown_scheme_or_a_foreign_config():
 
 def test_every_module_says_what_it_exports():
     # each module of the library and the app lists its public names in `__all__`, and each
-    # listed name exists (bench scripts included)
-    import importlib
+    # listed name exists (bench scripts included). In a fresh process: some bench scripts
+    # switch on float64 when imported, which would leak into the other tests.
+    import json
     import pathlib
+    import subprocess
+    import sys
 
     root = pathlib.Path(__file__).resolve().parents[1]
-    missing, unknown = [], []
-    for package in ("softjax", "experiments", "bench"):
-        for path in sorted((root / package).rglob("*.py")):
-            name = ".".join(path.relative_to(root).with_suffix("").parts)
-            name = name.removesuffix(".__init__")
-            module = importlib.import_module(name)
-            if not hasattr(module, "__all__"):
-                missing.append(name)
-                continue
-            unknown += [f"{name}.{n}" for n in module.__all__ if not hasattr(module, n)]
+    script = """
+import importlib, json, pathlib, sys
+root = pathlib.Path(sys.argv[1])
+missing, unknown = [], []
+for package in ("softjax", "experiments", "bench"):
+    for path in sorted((root / package).rglob("*.py")):
+        name = ".".join(path.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+        module = importlib.import_module(name)
+        if not hasattr(module, "__all__"):
+            missing.append(name)
+            continue
+        unknown += [f"{name}.{n}" for n in module.__all__ if not hasattr(module, n)]
+print(json.dumps([missing, unknown]))
+"""
+    out = subprocess.run([sys.executable, "-c", script, str(root)], cwd=root, text=True,
+                         capture_output=True, check=True).stdout
+    missing, unknown = json.loads(out.strip().splitlines()[-1])
     assert not missing, f"no __all__ in {missing}"
     assert not unknown, f"__all__ names that do not exist: {unknown}"
