@@ -168,6 +168,9 @@ def runs():
     def get(name):
         if name not in cache:
             entry, config = SCHEMES[name], TINY[name]
+            # the recompile test counts generation 0's compilation: start from empty caches,
+            # whatever an earlier test in this process compiled
+            jax.clear_caches()
             state = entry.init(jax.random.key(0), config)
             states, history, counts = [_host(state)], [], []
             for _ in range(GENERATIONS):
