@@ -426,17 +426,12 @@ def run_generation(state: State, config: Config):
     return schemes.timed(make_generation(config), state)
 
 
-def best(state: State, config: Config) -> dict:
-    """The best robot of the last evaluation, printable and exportable (host): the better of
-    (best gait, reference material) and (reference gait, best material)."""
-    gait_wins = float(state.gait.best_fitness) >= float(state.material.best_fitness)
-    gait = state.gait.best if gait_wins else state.ref_gait
-    material = state.ref_material if gait_wins else state.material.best
-    fit = state.gait.best_fitness if gait_wins else state.material.best_fitness
+def _printable(state: State, config: Config, gait, material, fitness) -> dict:
+    """A robot of `state`'s mesh and muscles, printable and exportable (host)."""
     return {
         "scheme": "gait_material",
         "generation": int(state.generation),
-        "fitness": float(fit),
+        "fitness": float(fitness),
         "resolution": config.schedule.stages[int(state.stage)],
         "shape": config.shape,
         "gait": gaitlib.to_table(gait),
@@ -446,21 +441,21 @@ def best(state: State, config: Config) -> dict:
     }
 
 
+def best(state: State, config: Config) -> dict:
+    """The best robot of the last evaluation, printable and exportable (host): the better of
+    (best gait, reference material) and (reference gait, best material)."""
+    if float(state.gait.best_fitness) >= float(state.material.best_fitness):
+        return best_gait(state, config)
+    return _printable(state, config, state.ref_gait, state.material.best,
+                      state.material.best_fitness)
+
+
 def best_gait(state: State, config: Config) -> dict:
     """The gait population's best of the last evaluation with the reference material it was
     scored with, in the form of `best` (host): the best evolved gait (`best` may instead
     return the reference gait on an evolved material)."""
-    return {
-        "scheme": "gait_material",
-        "generation": int(state.generation),
-        "fitness": float(state.gait.best_fitness),
-        "resolution": config.schedule.stages[int(state.stage)],
-        "shape": config.shape,
-        "gait": gaitlib.to_table(state.gait.best),
-        "material": dict(zip(physics.MATERIAL_BOUNDS, map(float, np.asarray(state.ref_material)),
-                             strict=True)),
-        "muscles": np.asarray(state.pairs).tolist(),
-    }
+    return _printable(state, config, state.gait.best, state.ref_material,
+                      state.gait.best_fitness)
 
 
 def robot(best: dict, config: Config) -> schemes.Robot:
