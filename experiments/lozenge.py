@@ -55,8 +55,6 @@ SIDEWAYS_DEGREES = gaitlib.SIDEWAYS
 RANDOM_GAITS = 64
 MOVED = 0.01  # m: a displacement shorter than this has no direction worth counting
 FINER = 4
-
-
 GENERATIONS = 20
 
 
@@ -69,9 +67,10 @@ def config() -> gait_material.Config:
 
 def _motion(robot) -> dict:
     centroid = np.asarray(robots.rollout(robot)[0].centroid, float)
-    d = centroid[-1, :2] - centroid[0, :2]
-    return {"distance": float(np.hypot(*d)), "dx": float(d[0]), "dy": float(d[1]),
-            "angle": gaitlib.motion(centroid)["angle"],
+    dx, dy = centroid[-1, :2] - centroid[0, :2]
+    motion = gaitlib.motion(centroid)
+    return {"distance": motion["distance"], "dx": float(dx), "dy": float(dy),
+            "angle": motion["angle"],
             "kind": fitnesslib.locomotion(centroid, robot.sim.dt)["kind"]}
 
 
@@ -113,13 +112,11 @@ def random_gaits(cfg: gait_material.Config, count: int = RANDOM_GAITS, seed: int
     centroid, failed = schemes.simulate_gaits(
         mesh, jnp.broadcast_to(pairs, (count + 1,) + pairs.shape), gaits, materials,
         cfg.steps, cfg.sim)
-    centroid, failed = np.asarray(centroid, float), np.asarray(failed)
-    d = centroid[:, -1, :2] - centroid[:, 0, :2]
-    distance = np.hypot(d[:, 0], d[:, 1])
-    angle = np.array([gaitlib.motion(c)["angle"] for c in centroid])
-    return {"distance": distance[:-1].tolist(), "angle": angle[:-1].tolist(),
-            "failed": failed[:-1].tolist(),
-            "reference": {"distance": float(distance[-1]), "angle": float(angle[-1])}}
+    motions = [gaitlib.motion(c) for c in np.asarray(centroid, float)]
+    return {"distance": [m["distance"] for m in motions[:-1]],
+            "angle": [m["angle"] for m in motions[:-1]],
+            "failed": np.asarray(failed)[:-1].tolist(),
+            "reference": {k: motions[-1][k] for k in ("distance", "angle")}}
 
 
 def binomial_tail(k: int, n: int, p: float) -> float:
@@ -129,18 +126,17 @@ def binomial_tail(k: int, n: int, p: float) -> float:
 
 def report(rows: list[dict], null: dict) -> str:
     sim = rows[0]["sim"]
-    moved = [(d, a) for d, a, f in zip(null["distance"], null["angle"], null["failed"],
-                                       strict=True) if d >= MOVED and not f]
-    angles = np.array([a for _, a in moved])
-    share = float(np.mean(angles > SIDEWAYS_DEGREES)) if angles.size else float("nan")
+    angles = np.array([a for d, a, f in zip(null["distance"], null["angle"], null["failed"],
+                                            strict=True) if d >= MOVED and not f])
+    if angles.size == 0:
+        raise ValueError(f"no random gait moved {MOVED} m or more: no null direction to "
+                         f"compare with (a longer horizon is needed)")
+    share = float(np.mean(angles > SIDEWAYS_DEGREES))
     evolved = np.array([r["angle"] for r in rows])
     held = [r for r in rows if (r["angle"] > SIDEWAYS_DEGREES)
             == (r["finer"]["angle"] > SIDEWAYS_DEGREES)]
     k = int(np.sum(evolved > SIDEWAYS_DEGREES))
     ref = null["reference"]
-    if angles.size == 0:
-        raise ValueError(f"no random gait moved {MOVED} m or more: no null direction to "
-                         f"compare with (a longer horizon is needed)")
     lines = [
         "# The lozenge: does evolution prefer sideways motion?", "",
         f"{len(rows)} seeds of gaits evolved on the low lozenge at the best-guess material (12 "
