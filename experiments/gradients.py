@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 
@@ -167,21 +166,13 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=Path("outputs/gradients"))
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    store = args.out / "runs.jsonl"
-    rows = outputs.read_rows(store)
     setting = (args.budget, args.refine_every, sim_summary(config(ARMS[0]).sim))
-    if any((r["budget"], r["refine_every"], r["sim"]) != setting for r in rows):
-        raise SystemExit(f"{store} holds runs at another budget, refinement or simulator "
-                         f"setting: give another --out")
-    done = {r["seed"] for r in rows}
-    for seed in args.seeds:
-        if seed in done:
-            continue
-        row = run_seed(seed, args.budget, args.refine_every)
-        outputs.append_row(store, row)
-        rows.append(row)
-        print(json.dumps({"seed": seed, **{arm: row[arm]["best"] for arm in ARMS}}),
-              flush=True)
+    rows = outputs.seed_rows(
+        args.out / "runs.jsonl", args.seeds,
+        lambda seed: run_seed(seed, args.budget, args.refine_every),
+        lambda row: (row["budget"], row["refine_every"], row["sim"]) == setting,
+        "this budget, refinement and simulator setting",
+        lambda row: {"seed": row["seed"], **{arm: row[arm]["best"] for arm in ARMS}})
     text = report(rows)
     outputs.write_text(args.out / "gradients.md", text)
     print(text)

@@ -170,26 +170,17 @@ def main(argv=None):
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     cfg = config()
-    store = args.out / "runs.jsonl"
-    done = {row["seed"]: row for row in outputs.read_rows(store)}
-    other = sorted(s for s, row in done.items() if row.get("sim") != sim_summary(cfg.sim))
-    if other:
-        raise SystemExit(f"{store} holds seeds {other} run at other settings than "
-                         f"gait_material's own: give another --out")
+    sim = sim_summary(cfg.sim)
+    rows = outputs.seed_rows(args.out / "runs.jsonl", args.seeds, lambda s: evolve(s, cfg),
+                             lambda row: row.get("sim") == sim, "gait_material's own",
+                             lambda row: {k: row[k] for k in ("seed", "distance", "angle")})
     null_path = args.out / "random.json"
     if null_path.exists():
         null = json.loads(null_path.read_text())
     else:
         null = random_gaits(cfg)
         outputs.write_json(null_path, null)
-    for seed in args.seeds:
-        if seed in done:
-            continue
-        row = evolve(seed, cfg)
-        outputs.append_row(store, row)
-        done[seed] = row
-        print(json.dumps({k: row[k] for k in ("seed", "distance", "angle")}), flush=True)
-    text = report([done[s] for s in sorted(done)], null)
+    text = report(rows, null)
     outputs.write_text(args.out / "lozenge.md", text)
     print(text)
 

@@ -33,7 +33,7 @@ from softjax.coevo import SCHEMES  # noqa: E402
 __all__ = ["BestLog", "EXTRA_PLOTS", "MetricsLog", "WALL_CLOCK_FIELDS", "append_row", "fmt_fitness",
            "genome_text",
            "length_unit", "metrics_row", "plot_curves", "plot_fitness", "plot_materials",
-           "read_rows", "write_json", "write_text"]
+           "read_rows", "seed_rows", "write_json", "write_text"]
 
 # Columns that hold wall-clock time: they differ between two runs of the same seed.
 WALL_CLOCK_FIELDS = ("wall_seconds", "elapsed_seconds", "evals_per_second")
@@ -199,6 +199,31 @@ def append_row(path, row: dict) -> None:
             start = "" if f.read(1) == b"\n" else "\n"
     with open(path, "a") as f:
         f.write(start + json.dumps(row) + "\n")
+
+
+def seed_rows(store, seeds, run, same, setting: str, show) -> list[dict]:
+    """An experiment's rows, one a seed (its key "seed"), kept in the JSON Lines file
+    `store`: the seeds of `seeds` not there yet are run (`run(seed) -> row`), each row
+    appended as it finishes so that a killed run resumes, and `show(row)` printed as JSON.
+    Returns every row of `store`, in seed order.
+
+    Raises:
+        SystemExit: `store` holds rows for which `same(row)` is false, rows made at another
+            setting than this run's (`setting` says which).
+    """
+    done = {row["seed"]: row for row in read_rows(store)}
+    other = sorted(seed for seed, row in done.items() if not same(row))
+    if other:
+        raise SystemExit(f"{store} holds seeds {other} run at other settings than {setting}: "
+                         f"give another --out")
+    for seed in seeds:
+        if seed in done:
+            continue
+        row = run(seed)
+        append_row(store, row)
+        done[seed] = row
+        print(json.dumps(show(row)), flush=True)
+    return [done[seed] for seed in sorted(done)]
 
 
 def write_text(path, text: str) -> None:

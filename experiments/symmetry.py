@@ -20,7 +20,6 @@ are rewritten from all of them.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -186,22 +185,11 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=Path("outputs/symmetry"))
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    store = args.out / "runs.jsonl"
-    done = {row["seed"]: row for row in outputs.read_rows(store)}
     sim = sim_summary(gait_muscle.Config().sim)
-    other = sorted(seed for seed, row in done.items() if row.get("sim") != sim)
-    if other:
-        raise SystemExit(f"{store} holds seeds {other} run at other settings than gait_muscle's "
-                         f"own ({sim}): give another --out")
-    for seed in args.seeds:
-        if seed in done:
-            continue
-        row = evolve(seed)
-        outputs.append_row(store, row)
-        done[seed] = row
-        print(json.dumps({k: row[k] for k in ("seed", "mirror_error", "best_fitness")}),
-              flush=True)
-    rows = [done[s] for s in sorted(done)]
+    rows = outputs.seed_rows(
+        args.out / "runs.jsonl", args.seeds, evolve, lambda row: row.get("sim") == sim,
+        f"gait_muscle's own ({sim})",
+        lambda row: {k: row[k] for k in ("seed", "mirror_error", "best_fitness")})
     body = gait_muscle.body("low")
     layouts = random_layouts(body)
     random = np.array([meshlib.mirror_pairs_error(body.mesh, p) for p in layouts])

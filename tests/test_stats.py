@@ -405,3 +405,28 @@ def test_gradients_compare_each_arm_at_the_time_both_had_used():
     assert "(hybrid - GA): +0.83 cm" in text
     with pytest.raises(ValueError, match="no seed has run yet"):
         gradients.report([])
+
+
+def test_seed_rows_resume_run_only_the_missing_seeds_and_refuse_other_settings(tmp_path, capsys):
+    from experiments import outputs
+
+    store = tmp_path / "runs.jsonl"
+    ran = []
+
+    def run(seed):
+        ran.append(seed)
+        return {"seed": seed, "value": 10 * seed, "setting": "a"}
+
+    same = lambda row: row["setting"] == "a"
+    show = lambda row: {"seed": row["seed"]}
+    rows = outputs.seed_rows(store, [2, 0], run, same, "setting a", show)
+    assert ran == [2, 0] and [r["seed"] for r in rows] == [0, 2]  # in seed order
+    assert capsys.readouterr().out.splitlines() == ['{"seed": 2}', '{"seed": 0}']
+    # a resumed run runs only what is missing, and returns every stored row
+    rows = outputs.seed_rows(store, [0, 1, 2], run, same, "setting a", show)
+    assert ran == [2, 0, 1] and [r["value"] for r in rows] == [0, 10, 20]
+    with pytest.raises(SystemExit, match=r"holds seeds \[0, 1, 2\] run at other settings "
+                                         r"than setting b"):
+        outputs.seed_rows(store, [3], run, lambda row: row["setting"] == "b", "setting b",
+                          show)
+    assert ran == [2, 0, 1]  # refused before running anything
