@@ -27,13 +27,16 @@ import resource
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from bench.physics import measured, write_section
 
-__all__ = ["GROWTH_STEPS", "GROWTH_WINDOW", "MEMORY_CASES", "growth_table", "main", "memory_table"]
+__all__ = ["GROWTH_STEPS", "GROWTH_WINDOW", "MEMORY_CASES", "ROOT", "growth_table", "main",
+           "memory_table"]
 
+ROOT = Path(__file__).resolve().parents[1]
 # (kind, resolution, steps, checkpoint_every, window): window is "sum" mode when set
 MEMORY_CASES = (("forward", "med", 8000, None, None), ("grad", "med", 8000, 100, None),
                 ("grad", "med", 8000, 100, 100), ("grad", "med", 100, None, None),
@@ -112,7 +115,7 @@ def _growth_child(resolution):
 
 def _child(args: list) -> dict | list:
     cmd = [sys.executable, "-m", "bench.gradient_memory", "--child", *map(str, args)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(("{", "["))]
     if proc.returncode != 0 or not lines:
         raise RuntimeError(f"child {args} failed:\n{proc.stderr[-3000:]}")

@@ -6,8 +6,7 @@ body's motion, compared across meshes.
 SWEEP_DIR is a Table 1 sweep (`experiment=resolution_scaling`, one job a seed, one sub-run
 a cell). Each sub-run's last-generation best (the last row of its `generations.jsonl`, the
 robot whose fitness Table 1 reports; `--which run`: the best row of the whole run) is typed
-twice, by
-stated rules: by its phases (`softjax.gait.classify`: a common rhythm or not; left and
+twice, by stated rules: by its phases (`softjax.gait.classify`: a common rhythm or not; left and
 right in step, offset or alternating; a wave to the head, to the tail or none) and by the
 body's motion in a replay at the run's own settings (`softjax.gait.motion`: along the long
 axis, head or tail first, or sideways; `coevo.fitness.locomotion`: a gait or a transient).
