@@ -51,7 +51,6 @@ from softjax.coevo import gait_material, schemes
 __all__ = ["FINER", "GENERATIONS", "MOVED", "RANDOM_GAITS", "binomial_tail", "config",
            "evolve", "main", "random_gaits", "report"]
 
-SIDEWAYS_DEGREES = gaitlib.SIDEWAYS
 RANDOM_GAITS = 64
 MOVED = 0.01  # m: a displacement shorter than this has no direction worth counting
 FINER = 4
@@ -131,11 +130,11 @@ def report(rows: list[dict], null: dict) -> str:
     if angles.size == 0:
         raise ValueError(f"no random gait moved {MOVED} m or more: no null direction to "
                          f"compare with (a longer horizon is needed)")
-    share = float(np.mean(angles > SIDEWAYS_DEGREES))
+    share = float(np.mean(angles > gaitlib.SIDEWAYS))
     evolved = np.array([r["angle"] for r in rows])
-    held = [r for r in rows if (r["angle"] > SIDEWAYS_DEGREES)
-            == (r["finer"]["angle"] > SIDEWAYS_DEGREES)]
-    k = int(np.sum(evolved > SIDEWAYS_DEGREES))
+    held = [r for r in rows if (r["angle"] > gaitlib.SIDEWAYS)
+            == (r["finer"]["angle"] > gaitlib.SIDEWAYS)]
+    k = int(np.sum(evolved > gaitlib.SIDEWAYS))
     ref = null["reference"]
     lines = [
         "# The lozenge: does evolution prefer sideways motion?", "",
@@ -151,7 +150,7 @@ def report(rows: list[dict], null: dict) -> str:
                      f"{r['angle']:.0f} | {100 * f['distance']:.1f} / {f['angle']:.0f} | "
                      f"{r['kind']} |")
     lines += [
-        "", f"Sideways (angle > {SIDEWAYS_DEGREES:g}): {k} of {len(rows)} bests; the side "
+        "", f"Sideways (angle > {gaitlib.SIDEWAYS:g}): {k} of {len(rows)} bests; the side "
             f"holds at 4x the substeps for {len(held)} of {len(rows)}. Random gaits that move "
             f"at least {100 * MOVED:g} cm ({angles.size} of {len(null['angle'])}): "
             f"{100 * share:.0f} % sideways, angle {angles.mean():.0f} ± {angles.std():.0f}. "

@@ -98,14 +98,15 @@ LOZENGE_SEEDS = (0, 1, 2, 3, 4)
 def test_evolved_lozenge_gaits_are_not_more_sideways_than_random_ones():
     from experiments import lozenge
     from experiments.stats_resolution_scaling import KEEP
+    from softjax import gait as gaitlib
 
     cfg = lozenge.config()
     null = lozenge.random_gaits(cfg)
     rows = [lozenge.evolve(seed, cfg) for seed in LOZENGE_SEEDS]
     moved = [a for d, a, f in zip(null["distance"], null["angle"], null["failed"], strict=True)
              if d >= lozenge.MOVED and not f]
-    share = float(np.mean(np.array(moved) > lozenge.SIDEWAYS_DEGREES))
-    sideways = sum(r["angle"] > lozenge.SIDEWAYS_DEGREES for r in rows)
+    share = float(np.mean(np.array(moved) > gaitlib.SIDEWAYS))
+    sideways = sum(r["angle"] > gaitlib.SIDEWAYS for r in rows)
     # random gaits mostly go sideways; evolution does not make it likelier
     assert share > 0.5, share
     assert lozenge.binomial_tail(sideways, len(rows), share) > 0.05, (sideways, share)
