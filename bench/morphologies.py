@@ -30,7 +30,7 @@ from datetime import date
 
 from bench.physics import machine, time_jitted, versions, write_section
 
-__all__ = ["SIZES", "main", "padded_batch", "run"]
+__all__ = ["SIZES", "main", "padded_batch", "reading", "run"]
 
 SIZES = [(1, 1, 1), (2, 1, 1), (1, 2, 1), (2, 2, 1), (3, 1, 1), (1, 1, 2), (2, 1, 2),
          (3, 2, 1), (4, 1, 1), (2, 2, 2), (3, 2, 2), (4, 2, 1), (1, 3, 2), (4, 1, 2),
@@ -100,6 +100,19 @@ def run(frames: int, repeats: int) -> list[dict]:
     return rows
 
 
+def reading(rows: list[dict]) -> str:
+    """What the table says, as ratios of this run's rows."""
+    by = {r["case"].split(" (")[0]: r["tet_frames_per_s"] for r in rows}
+    return (f"Reading: packing the real rows (`max_tets`) runs the 16 blocks "
+            f"{by['packed'] / by['disjoint, coloured in jit']:.1f}x as fast as padded and "
+            f"coloured in jit (the grown bodies' path) and "
+            f"{by['packed'] / by['disjoint']:.1f}x as fast as padded with host colourings; "
+            f"per real tet it runs at {by['packed'] / by['shared']:.2f}x a shared mesh, whose "
+            "passes run over all 16 bodies at once where the packed union is one body of "
+            "small colours. The developmental scheme keeps the padded layout: its grown "
+            "bodies mostly fill their buffers, so there is little padding to drop.\n")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=200)
@@ -122,7 +135,7 @@ def main(argv=None) -> None:
             "for the cases). 'vs shared' compares real tets a second; 'per tet slot' "
             "counts the padded slots too (each body padded to the largest, as the "
             "developmental scheme's fixed buffers are), which shows how much of the gap is "
-            "padding.\n\n" + "\n".join(lines) + "\n")
+            "padding.\n\n" + "\n".join(lines) + "\n\n" + reading(rows))
     write_section(args.output, "Morphologies", body)
     print(f"wrote {args.output}")
 
