@@ -19,7 +19,7 @@ from pathlib import Path
 
 from bench.physics import machine, median_times_alternating, versions, write_section
 
-__all__ = ["ROOT", "VARIANTS", "main", "run"]
+__all__ = ["ROOT", "VARIANTS", "main", "reading", "run", "table"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -86,7 +86,7 @@ def _cases():
     near = lambda p: int(np.argmin(np.linalg.norm(x - np.asarray(p), axis=1)))
     block_pairs = jnp.array([[near([0, 0, 0.05]), near([0.15, 0.1, 0.05])],
                              [near([0.0, 0.1, 0.0]), near([0.15, 0.0, 0.05])]], jnp.int32)
-    smooth = physics.SimConfig(smooth_wave=True, muscle_force=3.0)
+    smooth = physics.SimConfig(smooth_wave=True)
     gait = jnp.array([[40.0, 5.0, 0.5], [30.0, 13.0, 0.4]])
     material = jnp.array([0.7, 0.8, 0.7, 0.3])
 
@@ -114,7 +114,8 @@ def _cases():
 VARIANTS = ("unrolled", "looped", "default")
 
 
-def run(repeats: int) -> str:
+def run(repeats: int) -> list[dict]:
+    """One row a case: colours, and compile and run seconds for each of `VARIANTS`."""
     import jax
 
     from softjax import compiler
@@ -122,9 +123,7 @@ def run(repeats: int) -> str:
 
     original = solver.gauss_seidel
     impl = {"unrolled": _gauss_seidel(True), "looped": _gauss_seidel(1), "default": original}
-    lines = ["| case | colours | compile unrolled / looped / default (s) | run unrolled / "
-             "looped / default (s) | looped / unrolled run |",
-             "|---|---:|---:|---:|---:|"]
+    rows = []
     try:
         for name, colours, make in _cases():
             compiled, compile_s = {}, {}
@@ -137,14 +136,45 @@ def run(repeats: int) -> str:
                 jax.block_until_ready(exe(*args))
                 compiled[label] = exe
             runs = median_times_alternating(compiled, *args, repeats=repeats)
-            lines.append(f"| {name} | {colours} | "
-                         + " / ".join(f"{compile_s[k]:.1f}" for k in VARIANTS) + " | "
-                         + " / ".join(f"{runs[k]:.2f}" for k in VARIANTS)
-                         + f" | {runs['looped'] / runs['unrolled']:.2f} |")
-            print(lines[-1], flush=True)
+            rows.append({"case": name, "colours": int(colours), "compile": compile_s,
+                         "run": dict(runs)})
+            print(json.dumps(rows[-1]), flush=True)
     finally:
         solver.gauss_seidel = original
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| case | colours | compile unrolled / looped / default (s) | run unrolled / "
+             "looped / default (s) | looped / unrolled run |",
+             "|---|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['case']} | {r['colours']} | "
+                     + " / ".join(f"{r['compile'][k]:.1f}" for k in VARIANTS) + " | "
+                     + " / ".join(f"{r['run'][k]:.2f}" for k in VARIANTS)
+                     + f" | {r['run']['looped'] / r['run']['unrolled']:.2f} |")
     return "\n".join(lines)
+
+
+def reading(rows: list[dict]) -> str:
+    """What the table says, as ratios of this run's rows."""
+    ratio = lambda r, what, a, b: r[what][a] / r[what][b]
+    pops = [r for r in rows if r["case"].startswith("caterpillar")]
+    grad = [r for r in rows if r["case"].startswith("value and gradient")]
+    one = [r for r in rows if r["case"].startswith("one ")]
+    span = lambda xs: f"{min(xs):.2f}-{max(xs):.2f}x"
+    out = [f"* A population's forward pass (the caterpillars): the loop runs "
+           f"{span([ratio(r, 'run', 'looped', 'unrolled') for r in pops])} the unrolled time, "
+           f"which compiles in {span([ratio(r, 'compile', 'unrolled', 'looped') for r in pops])}"
+           " the loop's; the default unrolls it."]
+    out += [f"* Under a gradient the loop runs {ratio(r, 'run', 'unrolled', 'looped'):.1f}x as "
+            f"fast and compiles {ratio(r, 'compile', 'unrolled', 'looped'):.1f}x as fast: the "
+            "default differentiates through the loop." for r in grad]
+    out += [f"* One body: unrolled runs {ratio(r, 'run', 'looped', 'unrolled'):.1f}x as fast "
+            f"but compiles in {ratio(r, 'compile', 'unrolled', 'looped'):.1f}x the time; one "
+            "body is mostly a replay, an export or a test (one rollout each), so the default "
+            "loops it." for r in one]
+    return "\n".join(out) + "\n"
 
 
 def main(argv=None):
@@ -152,7 +182,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=str(ROOT / "BENCHMARKS.md"))
     args = parser.parse_args(argv)
-    table = run(args.repeats)
+    rows = run(args.repeats)
     body = (f"`python -m bench.unroll` ({date.today()}, {machine()}, {versions()}; medians of "
             f"{args.repeats} alternated runs; compile is one lowering and compilation, "
             f"through `softjax.compiler.jit`).\n\n"
@@ -161,7 +191,7 @@ def main(argv=None):
             "(`physics.solver.gauss_seidel`) unrolls the forward pass of a population (P > 1) over "
             "a table of at most `UNROLL_COLOURS` colours (the caterpillars), loops one body and "
             "a longer table (grown bodies), and is differentiated through the loop (a "
-            "`custom_jvp`).\n\n" + table + "\n")
+            "`custom_jvp`).\n\n" + table(rows) + "\n\n" + reading(rows))
     write_section(args.out, "Colour loop", body)
     print(body)
 
