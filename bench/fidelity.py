@@ -8,17 +8,19 @@ Five tables, each against physics rather than against the solver's earlier numbe
   "hybrid": coloured in jit) and two meshes of the same body;
 * **cantilever**: a beam clamped at one end, its tip drop against the same static solve on
   its mesh and on one twice as fine, and Euler-Bernoulli's `q L^4 / 8 E I`;
-* **motion**: the distance the reference robots travel against the substeps (the README's
-  caterpillar gait; Table 2 grown 8 and 20 iterations and random grown bodies under the
-  stiffness cycle), with the fewest tet volume ever reached (negative: turned inside out);
-* **viscosity**: the caterpillar robots again with a material viscosity;
+* **motion**: the distance the reference robots travel against the substeps (the caterpillar
+  with the README's flank wave and a belly wave, contractile and with force muscles; Table 2
+  grown 8 and 20 iterations and random grown bodies under the stiffness cycle), with the
+  smallest tet volume ever reached (negative: turned inside out);
+* **viscosity**: the contractile caterpillars again with less viscosity than the gait
+  setting's;
 * **cost**: wall seconds per simulated second of each setting, in this run.
 
 Everything that is compared across substeps runs in float64: at 64 and more substeps float32
 round-off alone makes a resting body jitter (measured), which is not what is asked here.
 
-    python -m bench.fidelity              # 4 to 128 substeps, writes BENCHMARKS.md
-    python -m bench.fidelity --quick      # 8 to 64 substeps (what BENCHMARKS.md holds now)
+    python -m bench.fidelity              # 8 to 128 substeps, writes BENCHMARKS.md
+    python -m bench.fidelity --quick      # 8 to 64 substeps
     python -m bench.fidelity --only motion   # one table, printed only
     python -m bench.fidelity --substeps 8,16,24,32,64,96   # these counts
     python -m bench.fidelity --rows outputs/fidelity.jsonl   # keep rows; rerun resumes
@@ -41,27 +43,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SEGMENT", "SUBSTEPS", "VISCOSITIES",
+__all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SUBSTEPS", "VISCOSITIES",
            "cantilever_rows", "cost_rows", "f64", "height_loss", "main", "motion_rows", "pct",
-           "readme_gait", "render", "robots", "rollout", "sag_rows", "uncoloured", "viscosity_rows"]
+           "render", "robots", "rollout", "sag_rows", "uncoloured", "viscosity_rows"]
 
 jax.config.update("jax_enable_x64", True)
 
+from bench.locomotion import belly_wave, flank_wave  # noqa: E402
 from bench.physics import machine, versions, write_section  # noqa: E402
 from softjax import physics  # noqa: E402
-from softjax.coevo import developmental, gait_material  # noqa: E402
+from softjax.coevo import developmental  # noqa: E402
 from softjax.lsystem import TABLE2, grow, random_genome  # noqa: E402
-from softjax.mesh import (  # noqa: E402
-    caterpillar,
-    caterpillar_ventral_muscles,
-    gait_material_muscles,
-    place_on_ground,
-)
+from softjax.mesh import caterpillar, place_on_ground  # noqa: E402
 from softjax.mesh.shapes import box  # noqa: E402
 from softjax.physics import rollout as physics_rollout  # noqa: E402
 from softjax.physics import statics  # noqa: E402
 
-SUBSTEPS = (4, 8, 16, 32, 64, 128)
+SUBSTEPS = (8, 16, 24, 32, 64, 96, 128)  # 4x both defaults (24 and 32)
 QUICK_SUBSTEPS = (8, 16, 32, 64)
 
 
@@ -196,44 +194,30 @@ def cantilever_rows(substeps, store, frames=300):
 
 
 # ------------------------------------------------------------------ motion
-SEGMENT = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # the muscles' segments, front to back, a side
-
-
-def readme_gait(body):
-    """The README's gait: gait-material's 8 muscles, a 40-step wave from tail to head."""
-    return physics.Muscles.create(gait_material_muscles(body), period=40,
-                                  phase=(-SEGMENT % 4) * 10, duty=0.5)
-
-
 def robots():
-    """The reference robots: `(name, mesh, material, muscles, cycle, steps, config)`."""
+    """The reference robots: `(name, mesh, material, muscles, cycle, steps, config)`.
+
+    The caterpillar at the gait schemes' setting (`presets.GAIT`: contractile muscles,
+    smoothed edges, viscosity 0.5) with the README's flank wave and the belly wave, stiff and
+    soft; the paper's force muscles with their edges switched instantly, which is what
+    crawled before the contractile model and what the test of a ventral wave checks; grown
+    bodies under the stiffness cycle at the developmental default (`presets.GROWN`)."""
     body = caterpillar("low")
-    # muscles switched instantly unless a row says "smoothed edges" (gait_material.SIM's);
-    # the viscosity table adds a viscosity
-    plain = dataclasses.replace(gait_material.SIM, viscosity=0.0, smooth_wave=False)
-    out = [("caterpillar (README gait)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
-            readme_gait(body), None, 600, plain)]
-    belly = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30.0,
-                                   phase=(-SEGMENT % 4) * 7.5, duty=0.5)
-    out.append(("caterpillar (ventral wave, 2 N)", body, physics.Material(1.0, 1.0, 0.8, 0.1),
-                belly, None, 600, dataclasses.replace(plain, muscle_force=2.0)))
-    out.append(("caterpillar (ventral wave, 4 N, viscosity 0.5)", body,
-                physics.Material(1.0, 1.0, 0.8, 0.1), belly, None, 600,
-                dataclasses.replace(plain, muscle_force=4.0, viscosity=0.5)))
-    out.append(("caterpillar (README gait, gait_material.SIM: smoothed edges, viscosity 0.5)",
-                body, physics.Material(1.0, 1.0, 0.8, 0.1), readme_gait(body), None, 600,
-                gait_material.SIM))
-    out.append(("caterpillar (ventral wave, 4 N, smoothed edges, viscosity 0.5)", body,
-                physics.Material(1.0, 1.0, 0.8, 0.1), belly, None, 600,
-                dataclasses.replace(gait_material.SIM, muscle_force=4.0)))
-    # the Motion goal at the gait setting: a soft body (stiffness 0.3), 1 N, one segment
-    # pulling at a time (duty 1/4, period 60), the wave either way along the belly
-    soft = physics.Material(0.3, 0.3, 0.8, 0.1)
-    for label, order in (("tail to head", -SEGMENT % 4), ("head to tail", SEGMENT)):
-        wave = physics.Muscles.create(caterpillar_ventral_muscles(body), period=60.0,
-                                      phase=order * 15.0, duty=0.25)
-        out.append((f"soft caterpillar (stiffness 0.3, ventral wave {label}, 1 N, duty 1/4, "
-                    f"gait_material.SIM)", body, soft, wave, None, 600, gait_material.SIM))
+    stiff, soft = physics.Material(1.0, 1.0, 0.8, 0.1), physics.Material(0.3, 0.3, 0.8, 0.1)
+    gait = physics.presets.GAIT
+    force = dataclasses.replace(gait, muscle_model="force", smooth_wave=False)
+    out = [
+        ("caterpillar, flank wave (README), GAIT", body, stiff, flank_wave(body), None, 600,
+         gait),
+        ("caterpillar, belly wave, GAIT", body, stiff, belly_wave(body), None, 600, gait),
+        ("soft caterpillar (0.3), flank wave, GAIT", body, soft, flank_wave(body), None, 600,
+         gait),
+        ("caterpillar, belly wave, force 2 N, hard edges, no viscosity", body, stiff,
+         belly_wave(body), None, 600, dataclasses.replace(force, muscle_force=2.0,
+                                                          viscosity=0.0)),
+        ("caterpillar, belly wave, force 4 N, hard edges, viscosity 0.5", body, stiff,
+         belly_wave(body), None, 600, dataclasses.replace(force, muscle_force=4.0)),
+    ]
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
              ("Table 2, 20 iterations", TABLE2, 20, 1024)]
@@ -245,8 +229,8 @@ def robots():
         meshes = [place_on_ground(jax.tree.map(np.asarray, grow(jnp.asarray(genome), n, cap).mesh))
                   for _, genome, n, cap in grown]
     for (name, _, _, _), mesh in zip(grown, meshes, strict=True):
-        out.append((f"{name} ({int(mesh.num_tets)} tets)", mesh, physics.Material.best_guess(),
-                    None, cycle, 800, physics.SimConfig()))
+        out.append((f"{name} ({int(mesh.num_tets)} tets), GROWN", mesh,
+                    physics.Material.best_guess(), None, cycle, 800, physics.presets.GROWN))
     return out
 
 
@@ -279,14 +263,14 @@ def motion_rows(substeps, store):
     return rows
 
 
-VISCOSITIES = (0.1, 0.5)  # m^2/s
+VISCOSITIES = (0.0, 0.1)  # m^2/s, below presets.GAIT's 0.5
 
 
 def viscosity_rows(substeps, store):
-    """The caterpillar robots again, with a material viscosity (`SimConfig.viscosity`)."""
+    """The caterpillar robots at the gait setting again, with less viscosity than it has."""
     rows = []
     for name, mesh, material, muscles, _cycle, steps, cfg in robots():
-        if muscles is None or cfg.viscosity > 0:
+        if muscles is None or cfg.muscle_model != "contract":
             continue
         for nu in VISCOSITIES:
             key = f"{name}, viscosity {nu}"
@@ -308,16 +292,16 @@ def viscosity_rows(substeps, store):
 
 # ------------------------------------------------------------------ cost
 def cost_rows(substeps, frames=300, population=40):
-    """Wall seconds per simulated second, float32: the caterpillar gait (one body, and a
-    population of 40 sharing the mesh, as the gait schemes evaluate)."""
+    """Wall seconds per simulated second, float32: the README's flank wave at the gait
+    setting, a population of 40 sharing the mesh, as the gait schemes evaluate."""
     from softjax import compiler
 
     body = caterpillar("low")
     rows = []
     for n, nu in [(n, nu) for nu in (0.0, 0.5) for n in substeps]:
-        cfg = dataclasses.replace(gait_material.SIM, substeps=n, viscosity=nu)
+        cfg = dataclasses.replace(physics.presets.GAIT, substeps=n, viscosity=nu)
         with jax.enable_x64(False):
-            gait = readme_gait(body)
+            gait = flank_wave(body)
             mats = physics.Material(*(jnp.full(population, v, jnp.float32)
                                       for v in (1.0, 1.0, 0.8, 0.1)))
             gaits = jax.tree.map(lambda a: jnp.stack([a] * population), gait)
@@ -369,21 +353,22 @@ def render(sag, cant, motion, visc, cost, substeps) -> str:
         out.append(f"| {r['cell']} m | {r['tets']} | {1000 * r['euler_bernoulli']:.2f} mm | "
                    f"{1000 * r['static']:.2f} mm | {vals} |")
     out.append("\n### Distance travelled against the substeps (float64)\n")
-    out.append("The caterpillar runs its scheme's `SimConfig` (muscle force included) with "
-               "its muscles switched instantly and without its viscosity unless the row says "
-               "so (the table after this one adds it) for 600 "
-               "frames; grown bodies the developmental default for 800 frames under the "
-               "stiffness cycle (200 frames, 100 % / 80 %). In brackets: the smallest tet "
-               "volume reached over the rest volume (below 0: a tet turned inside out).\n")
+    out.append("Each robot runs the setting its name ends with (`physics.presets.GAIT`: "
+               "contractile muscles, smoothed edges, viscosity 0.5 m²/s; `presets.GROWN`), "
+               "at the substeps of each column, the caterpillars for 600 frames and the grown "
+               "bodies for 800 under the stiffness cycle (200 frames, 100 % / 80 %). "
+               "Distance in the ground plane; in brackets the smallest tet volume reached "
+               "over the rest volume (below 0: a tet turned inside out).\n")
     out.append(f"| robot | default substeps | {cols} |")
     out.append("|---|---:|" + "---:|" * len(substeps))
     for r in motion:
         vals = " | ".join(f"{100 * r[f'd_{n}']:.2f} cm ({r[f'v_{n}']:.2f})"
                           + (" failed" if r[f"failed_{n}"] else "") for n in substeps)
         out.append(f"| {r['robot']} | {r['default_substeps']} | {vals} |")
-    out.append("\n### The caterpillar robots with a material viscosity (float64)\n")
-    out.append("`SimConfig(viscosity=nu)`: each substep every tet's strain rate decays at "
-               "`nu / l^2` per second (`physics.damping.strain_rate_decay`); 600 frames.\n")
+    out.append("\n### The contractile caterpillars with less viscosity (float64)\n")
+    out.append("`GAIT` with `viscosity=nu` below its 0.5 m²/s: each substep every tet's "
+               "strain rate decays at `nu / l^2` per second "
+               "(`physics.damping.strain_rate_decay`); 600 frames.\n")
     out.append(f"| robot | viscosity (m²/s) | {cols} |")
     out.append("|---|---:|" + "---:|" * len(substeps))
     for r in visc:
@@ -391,7 +376,7 @@ def render(sag, cant, motion, visc, cost, substeps) -> str:
                           for n in substeps)
         out.append(f"| {r['robot']} | {r['viscosity']} | {vals} |")
     out.append("\n### Cost (float32, wall seconds per simulated second)\n")
-    out.append("The caterpillar gait, a population of 40 sharing the mesh "
+    out.append("The README's flank wave at `GAIT`, a population of 40 sharing the mesh "
                "(`physics.simulate_population` under `softjax.compiler.jit`), 300 frames, "
                "median of 3.\n")
     out.append("| substeps | viscosity (m²/s) | wall s per simulated s |")

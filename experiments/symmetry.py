@@ -127,7 +127,7 @@ def muscles_text(sim: dict) -> str:
 
 
 EDGES = {True: "smoothed muscle edges", False: "muscles switched instantly",
-         None: "muscles switched instantly (rows before 2026-12-22)"}
+         None: "muscles switched instantly (rows that do not record their edges)"}
 
 
 def report(rows: list[dict], random: np.ndarray, hand: float, opposed=None,
