@@ -116,6 +116,30 @@ def test_evolved_lozenge_gaits_are_not_more_sideways_than_random_ones():
     assert min(r["distance"] for r in rows) > max(null["distance"]), rows
 
 
+# RESULTS.md, "Gradients against evolution: at equal wall time the GA alone goes further (5
+# seeds)": with 360 s of one core an arm, the GA alone's best evolved gait goes further than
+# the GA with gradient refinement on 5 of 5 seeds (12.9 against 9.1 cm), both converged in
+# the step. The budget is wall time, so a faster CPU runs more generations in both arms; the
+# finding is the ranking. About 13 min a seed on one core.
+GRADIENT_SEEDS = (0, 1, 2, 3, 4)
+
+
+def test_at_equal_wall_time_the_ga_alone_goes_further_than_with_gradients():
+    from experiments import gradients
+    from experiments.stats_resolution_scaling import KEEP
+
+    rows = [gradients.run_seed(seed, budget=360.0) for seed in GRADIENT_SEEDS]
+    ga, hybrid = ([r[arm] for r in rows] for arm in gradients.ARMS)
+    # the GA alone ahead on most seeds (RESULTS: 5 of 5) and on the mean, by its margin
+    # (the hybrid's mean 0.74 of the GA's: asserted at under 0.9)
+    assert sum(g["best"] > h["best"] for g, h in zip(ga, hybrid, strict=True)) >= 4, rows
+    assert np.mean([h["best"] for h in hybrid]) < 0.9 * np.mean([g["best"] for g in ga]), rows
+    # both arms refine or evolve for real: the hybrid arm refined, and every best is a crawl
+    # converged in the step (not harvested error)
+    assert all(h["refinements"] >= 1 for h in hybrid), hybrid
+    assert all(a["best"] > 0.02 and a["finer"] >= KEEP * a["best"] for a in ga + hybrid), rows
+
+
 # Fig. 14 at the quick scale (RESULTS.md, "Fig. 14 (growth iterations): more iterations go
 # further, up to the capacity"): 3 growth iterations against 2, paired by seed, go further
 # on 5 of 5 seeds; about 2-4 min a seed on one core.
