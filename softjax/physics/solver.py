@@ -30,8 +30,7 @@ def spread_rows(num_rows: int):
     `i * s mod num_rows`, `s` coprime with `num_rows` near `0.618 num_rows` (a host table).
 
     Rows stored in mesh order share vertices with their neighbours, and a scatter-add into
-    one vertex several times in a row waits on each add; spread out, it does not (measured
-    1.2-1.3x on full passes)."""
+    one vertex several times in a row waits on each add; spread out, it does not."""
     step = max(1, round(num_rows * 0.6180339887))
     while math.gcd(step, num_rows) != 1:
         step += 1
