@@ -54,7 +54,7 @@ from bench.physics import machine, versions, write_section  # noqa: E402
 from softjax import physics  # noqa: E402
 from softjax.coevo import developmental  # noqa: E402
 from softjax.lsystem import TABLE2, grow, random_genome  # noqa: E402
-from softjax.mesh import caterpillar, place_on_ground  # noqa: E402
+from softjax.mesh import caterpillar, caterpillar_ventral_muscles, place_on_ground  # noqa: E402
 from softjax.mesh.shapes import box  # noqa: E402
 from softjax.physics import rollout as physics_rollout  # noqa: E402
 from softjax.physics import statics  # noqa: E402
@@ -205,18 +205,23 @@ def robots():
     body = caterpillar("low")
     stiff, soft = physics.Material(1.0, 1.0, 0.8, 0.1), physics.Material(0.3, 0.3, 0.8, 0.1)
     gait = physics.presets.GAIT
-    force = dataclasses.replace(gait, muscle_model="force", smooth_wave=False)
+    # the force muscles as tests/test_physics.py's ventral-wave test runs them: 2 cm patches,
+    # edges switched instantly, a faster wave (period 30, duty 1/2)
+    force = dataclasses.replace(gait, muscle_model="force", smooth_wave=False, muscle_radius=0.02)
+    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # front to back, a side
+    fast_belly = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30,
+                                        phase=(-segment % 4) * 7.5, duty=0.5)
     out = [
         ("caterpillar, flank wave (README), GAIT", body, stiff, flank_wave(body), None, 600,
          gait),
         ("caterpillar, belly wave, GAIT", body, stiff, belly_wave(body), None, 600, gait),
         ("soft caterpillar (0.3), flank wave, GAIT", body, soft, flank_wave(body), None, 600,
          gait),
-        ("caterpillar, belly wave, force 2 N, hard edges, no viscosity", body, stiff,
-         belly_wave(body), None, 600, dataclasses.replace(force, muscle_force=2.0,
-                                                          viscosity=0.0)),
-        ("caterpillar, belly wave, force 4 N, hard edges, viscosity 0.5", body, stiff,
-         belly_wave(body), None, 600, dataclasses.replace(force, muscle_force=4.0)),
+        ("caterpillar, belly wave of period 30, force 2 N, hard edges, no viscosity", body,
+         stiff, fast_belly, None, 600, dataclasses.replace(force, muscle_force=2.0,
+                                                           viscosity=0.0)),
+        ("caterpillar, belly wave of period 30, force 4 N, hard edges, viscosity 0.5", body,
+         stiff, fast_belly, None, 600, dataclasses.replace(force, muscle_force=4.0)),
     ]
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),

@@ -4,8 +4,9 @@ The fidelity issue's Dynamic goal for "a handful of random grown bodies": each b
 in 800 frames (stiffness cycling 200 frames, 100 % / 80 %) at the developmental default (24
 substeps) and at 96 must agree within 15 % + 2 mm. `bench.fidelity` holds three such bodies
 (key 7); this draws `--bodies` more from another key, rolled out as `bench.fidelity` does
-(float64, coloured as the developmental scheme colours grown bodies, its `SimConfig`), and
-prints one JSON line a body and a summary line.
+(float64, coloured as the developmental scheme colours grown bodies, its `SimConfig`),
+prints one JSON line a body and a summary line, and writes BENCHMARKS.md '## Random grown
+bodies' when run at the defaults (no `--only`, `--ensemble`, `--substeps` or `--viscosity`).
 
     python -m bench.grown_dynamic [--bodies 10] [--key 11]
     python -m bench.grown_dynamic --only 1 8 --ensemble 4   # chaos or unresolved?
@@ -22,16 +23,19 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+from datetime import date
 
 import jax
 import numpy as np
 
 from bench.fidelity import f64, rollout, uncoloured
+from bench.physics import machine, versions, write_section
 from softjax import lsystem, physics
 from softjax.coevo import developmental
 from softjax.mesh import place_on_ground
 
-__all__ = ["FACTOR", "PERTURBATION", "main"]
+__all__ = ["FACTOR", "PERTURBATION", "main", "section"]
 
 FACTOR = 4
 PERTURBATION = 1e-6  # m
@@ -49,7 +53,9 @@ def main(argv=None) -> None:
                         help="compare this count with 4x it (default: the developmental one)")
     parser.add_argument("--viscosity", type=float,
                         help="SimConfig.viscosity, m^2/s (default: the developmental one)")
+    parser.add_argument("--output", default="BENCHMARKS.md")
     args = parser.parse_args(argv)
+    load0 = os.getloadavg()
     cap = lsystem.Capacity(max_tets=args.max_tets, max_iterations=args.iterations)
     config = developmental.Config()
     sim = developmental.body_sim(config)
@@ -90,6 +96,31 @@ def main(argv=None) -> None:
     print(json.dumps({"bodies": len(rows), "agree": sum(r["agrees"] for r in rows),
                       "substeps": [sim.substeps, FACTOR * sim.substeps],
                       "viscosity": sim.viscosity}))
+    if (args.only, args.ensemble, args.substeps, args.viscosity) == (None, 0, None, None):
+        command = f"python -m bench.grown_dynamic --bodies {args.bodies} --key {args.key}"
+        write_section(args.output, "Random grown bodies",
+                      section(rows, sim, command, load0, os.getloadavg()))
+
+
+def section(rows: list[dict], sim: physics.SimConfig, command: str, load0, load1) -> str:
+    """The BENCHMARKS.md section: one row a body, and how many of those that move agree."""
+    a, b = sim.substeps, FACTOR * sim.substeps
+    moving = [r for r in rows if max(r[f"d_{a}"], r[f"d_{b}"]) >= 0.002 and r["tets"] > 1]
+    lines = [f"Measured {date.today().isoformat()} on {machine()} ({versions()}), `{command}`; "
+             f"load average (1 min) {load0[0]:.2f} before and {load1[0]:.2f} after. Random "
+             "genomes (7 labels) grown 6 iterations into 512-tet buffers, 800 frames under "
+             "the stiffness cycle (200 frames, 100 % / 80 %), the best-guess material, at the "
+             f"developmental default (`presets.GROWN`: viscosity {sim.viscosity:g} m²/s, a "
+             f"tet turned inside out fails the body) in float64, at {a} and {b} substeps. "
+             "Agrees: within 15 % + 2 mm, and not failed at the default.", "",
+             f"| body | tets | {a} substeps | {b} substeps | agrees |", "|---:|---:|---:|---:|---|"]
+    for r in rows:
+        cell = lambda n: f"{100 * r[f'd_{n}']:.2f} cm" + (", failed" if r[f"failed_{n}"] else "")
+        lines.append(f"| {r['body']} | {r['tets']} | {cell(a)} | {cell(b)} | "
+                     f"{'yes' if r['agrees'] else 'no'} |")
+    lines += ["", f"{sum(r['agrees'] for r in moving)} of the {len(moving)} bodies that move "
+              f"(2 mm or more) agree at {a} against {b} substeps."]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
