@@ -39,7 +39,7 @@ def _sweep(tmp_path: Path, seeds, *overrides: str, timeout: int) -> Path:
 # at the quick scale, Gait-Material's run bests (the hand-made wave on an evolved material)
 # move 0.70-0.75 body lengths in 10 s on seeds 0-4, keep 98-100 % at 4x the substeps, are
 # gaits (not transients), on stiff evolved materials (stretching stiffness 0.97-0.99). About
-# 8 min a seed on one core.
+# 4 min a seed on one core.
 GAIT_MATERIAL_SEEDS = (0, 1, 2, 3, 4)
 
 
@@ -70,7 +70,7 @@ def test_gait_material_bests_crawl_converged_in_the_step_on_stiff_materials(tmp_
 
 # Fig. 7 (RESULTS.md, "Fig. 7: Gait-Muscle attachments are not more symmetric than random
 # ones"): over seeds 0-4 the evolved mirror error's mean (0.554) is not below random
-# layouts' (0.584 ± 0.099), one-sided p = 0.26, while every run climbs. About 4 min a seed.
+# layouts' (0.584 ± 0.099), one-sided p = 0.26, while every run climbs. About 3 min a seed.
 SYMMETRY_SEEDS = (0, 1, 2, 3, 4)
 
 
@@ -91,7 +91,7 @@ def test_gait_muscle_attachments_are_not_more_symmetric_than_random():
 
 # RESULTS.md, "The lozenge (Fig. 1): evolved gaits do not prefer sideways motion (5 seeds)":  # noqa: E501
 # 2 of 5 evolved bests go sideways against 72 % of random gaits (p = 0.98), and every best is
-# a gait that keeps its distance at 4x the substeps. About 7 min a seed on one core.
+# a gait that keeps its distance at 4x the substeps. About 3 min a seed on one core.
 LOZENGE_SEEDS = (0, 1, 2, 3, 4)
 
 
