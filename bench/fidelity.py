@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SUBSTEPS", "VISCOSITIES",
+__all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SUBSTEPS", "VISCOSITIES", "agrees_at_4x",
            "cantilever_rows", "cost_rows", "f64", "height_loss", "main", "motion_rows", "pct",
            "render", "robots", "rollout", "sag_rows", "uncoloured", "viscosity_rows"]
 
@@ -330,6 +330,15 @@ def pct(x):
     return f"{100 * x:.3f} %"
 
 
+def agrees_at_4x(row: dict, n: int) -> str:
+    """"yes" when the distance at `n` substeps is within 15 % + 2 mm of that at 4n and
+    the body did not fail at `n`, "no" otherwise, "" when the row lacks 4n."""
+    if f"d_{4 * n}" not in row:
+        return ""
+    a, b = row[f"d_{n}"], row[f"d_{4 * n}"]
+    return "yes" if abs(a - b) <= 0.15 * abs(b) + 0.002 and not row[f"failed_{n}"] else "no"
+
+
 def render(sag, cant, motion, visc, cost, substeps) -> str:
     out = []
     cols = " | ".join(f"{n}" for n in substeps)
@@ -363,23 +372,27 @@ def render(sag, cant, motion, visc, cost, substeps) -> str:
                "at the substeps of each column, the caterpillars for 600 frames and the grown "
                "bodies for 800 under the stiffness cycle (200 frames, 100 % / 80 %). "
                "Distance in the ground plane; in brackets the smallest tet volume reached "
-               "over the rest volume (below 0: a tet turned inside out).\n")
-    out.append(f"| robot | default substeps | {cols} |")
-    out.append("|---|---:|" + "---:|" * len(substeps))
+               "over the rest volume (below 0: a tet turned inside out). Agrees at 4x: "
+               "the distance at the default substeps within 15 % + 2 mm of that at 4x, "
+               "not failed.\n")
+    out.append(f"| robot | default substeps | {cols} | agrees at 4x |")
+    out.append("|---|---:|" + "---:|" * len(substeps) + "---|")
     for r in motion:
         vals = " | ".join(f"{100 * r[f'd_{n}']:.2f} cm ({r[f'v_{n}']:.2f})"
                           + (" failed" if r[f"failed_{n}"] else "") for n in substeps)
-        out.append(f"| {r['robot']} | {r['default_substeps']} | {vals} |")
+        out.append(f"| {r['robot']} | {r['default_substeps']} | {vals} | "
+                   f"{agrees_at_4x(r, r['default_substeps'])} |")
     out.append("\n### The contractile caterpillars with less viscosity (float64)\n")
     out.append("`GAIT` with `viscosity=nu` below its 0.5 m²/s: each substep every tet's "
                "strain rate decays at `nu / l^2` per second "
                "(`physics.damping.strain_rate_decay`); 600 frames.\n")
-    out.append(f"| robot | viscosity (m²/s) | {cols} |")
-    out.append("|---|---:|" + "---:|" * len(substeps))
+    out.append(f"| robot | viscosity (m²/s) | {cols} | agrees at 4x |")
+    out.append("|---|---:|" + "---:|" * len(substeps) + "---|")
     for r in visc:
         vals = " | ".join(f"{100 * r[f'd_{n}']:.2f} cm" + (" failed" if r[f"failed_{n}"] else "")
                           for n in substeps)
-        out.append(f"| {r['robot']} | {r['viscosity']} | {vals} |")
+        out.append(f"| {r['robot']} | {r['viscosity']} | {vals} | "
+                   f"{agrees_at_4x(r, physics.presets.GAIT.substeps)} |")
     out.append("\n### Cost (float32, wall seconds per simulated second)\n")
     out.append("The README's flank wave at `GAIT`, a population of 40 sharing the mesh "
                "(`physics.simulate_population` under `softjax.compiler.jit`), 300 frames, "
@@ -403,7 +416,7 @@ def main(argv=None):
         substeps = tuple(int(n) for n in args.substeps.split(","))
         if not substeps or min(substeps) < 1:
             raise SystemExit(f"--substeps wants positive counts, got {args.substeps!r}")
-    start = time.time()
+    load0 = os.getloadavg()
     store = Rows(args.rows)
     sag = sag_rows(substeps, store) if args.only in (None, "sag") else []
     cant = cantilever_rows(substeps, store) if args.only in (None, "cantilever") else []
@@ -416,8 +429,12 @@ def main(argv=None):
         return
     flag = (f" --substeps {args.substeps}" if args.substeps
             else " --quick" if args.quick else "")
+    kept = (f" --rows {args.rows}`; rows kept in that file by an earlier run of the command are "
+            "reused, the cost table is measured by each run" if args.rows else "`")
+    load1 = os.getloadavg()
     header = (f"Measured {date.today().isoformat()} on {machine()} ({versions()}), "
-              f"`python -m bench.fidelity{flag}`, {time.time() - start:.0f} s.\n\n")
+              f"`python -m bench.fidelity{flag}{kept}; load average (1 min) {load0[0]:.2f} "
+              f"before and {load1[0]:.2f} after.\n\n")
     write_section("BENCHMARKS.md", "Fidelity", header + text)
 
 
