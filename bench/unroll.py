@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from datetime import date
 from pathlib import Path
@@ -182,10 +183,13 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=str(ROOT / "BENCHMARKS.md"))
     args = parser.parse_args(argv)
+    load0 = os.getloadavg()
     rows = run(args.repeats)
+    load1 = os.getloadavg()
     body = (f"`python -m bench.unroll` ({date.today()}, {machine()}, {versions()}; medians of "
             f"{args.repeats} alternated runs; compile is one lowering and compilation, "
-            f"through `softjax.compiler.jit`).\n\n"
+            f"through `softjax.compiler.jit`; load average (1 min) {load0[0]:.2f} before and "
+            f"{load1[0]:.2f} after).\n\n"
             "The Gauss-Seidel pass is a `lax.scan` over the colour table. Unrolled, every "
             "colour is its own code in the substep; looped, one body is reused. The default "
             "(`physics.solver.gauss_seidel`) unrolls the forward pass of a population (P > 1) over "
