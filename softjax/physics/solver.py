@@ -86,7 +86,7 @@ def _sweep(colour, a, table, consts, unroll):
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _unrolled_sweep(colour, a, table, *consts):
     """`_sweep` unrolled; differentiated through the looped one: an unrolled pass costs ~5x
-    the compile and ~2.5x the run time under `jax.grad` (BENCHMARKS.md, '## Colour loop')."""
+    the compile and ~2x the run time under `jax.grad` (BENCHMARKS.md, '## Colour loop')."""
     return _sweep(colour, a, table, consts, True)
 
 
@@ -114,10 +114,11 @@ def gauss_seidel(model: Model, a, update):
     `update(a, idx, valid)` gives the rows' vertices and changes."""
     colour, table = colour_step(model, update), model.mesh.tet_colours
     # The forward pass of a population (P > 1) over a short table (the caterpillars: 24-34
-    # colours) is unrolled: the loop's own overhead per colour costs 4-17 % of a rollout
-    # there. Otherwise it is looped: unrolled, a long table (grown bodies: 48) compiled 4x
-    # slower and ran no faster, and one body (P = 1) compiled up to 5x slower for a few per
-    # cent. A derivative is always taken through the loop (`_unrolled_sweep`).
+    # colours) is unrolled: the loop's own overhead per colour costs 15-20 % of a rollout
+    # there. Otherwise it is looped: unrolled, a long table (grown bodies: 48) compiles 4x
+    # slower to run some 15 % faster, and one body (P = 1) 5x slower for some 20 %: a
+    # replay, an export or a test, one rollout each, pays the compile. A derivative is
+    # always taken through the loop (`_unrolled_sweep`).
     # BENCHMARKS.md, '## Colour loop'.
     if table.shape[0] > UNROLL_COLOURS or a.shape[-1] == 1:
         if model.segments > 1:
