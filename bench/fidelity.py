@@ -199,9 +199,10 @@ def robots():
 
     The caterpillar at the gait schemes' setting (`presets.GAIT`: contractile muscles,
     smoothed edges, viscosity 0.5) with the README's flank wave and the belly wave, stiff and
-    soft; the paper's force muscles with their edges switched instantly, which is what
-    crawled before the contractile model and what the test of a ventral wave checks; grown
-    bodies under the stiffness cycle at the developmental default (`presets.GROWN`)."""
+    soft, and the flank wave on the finer meshes of Table 1; the paper's force muscles with
+    their edges switched instantly, which is what crawled before the contractile model and
+    what the test of a ventral wave checks; grown bodies under the stiffness cycle at the
+    developmental default (`presets.GROWN`)."""
     body = caterpillar("low")
     stiff, soft = physics.Material(1.0, 1.0, 0.8, 0.1), physics.Material(0.3, 0.3, 0.8, 0.1)
     gait = physics.presets.GAIT
@@ -217,6 +218,9 @@ def robots():
         ("caterpillar, belly wave, GAIT", body, stiff, belly_wave(body), None, 600, gait),
         ("soft caterpillar (0.3), flank wave, GAIT", body, soft, flank_wave(body), None, 600,
          gait),
+        *[(f"caterpillar {res} ({int(mesh.num_tets)} tets), flank wave, GAIT", mesh, stiff,
+           flank_wave(mesh), None, 600, gait)
+          for res in ("medlow", "med", "high", "max") for mesh in [caterpillar(res)]],
         ("caterpillar, belly wave of period 30, force 2 N, hard edges, no viscosity", body,
          stiff, fast_belly, None, 600, dataclasses.replace(force, muscle_force=2.0,
                                                            viscosity=0.0)),
