@@ -276,10 +276,12 @@ VISCOSITIES = (0.0, 0.1)  # m^2/s, below presets.GAIT's 0.5
 
 
 def viscosity_rows(substeps, store):
-    """The caterpillar robots at the gait setting again, with less viscosity than it has."""
+    """The low caterpillar's robots at the gait setting again, with less viscosity than it
+    has."""
     rows = []
+    low = int(caterpillar("low").num_tets)
     for name, mesh, material, muscles, _cycle, steps, cfg in robots():
-        if muscles is None or cfg.muscle_model != "contract":
+        if muscles is None or cfg.muscle_model != "contract" or int(mesh.num_tets) != low:
             continue
         for nu in VISCOSITIES:
             key = f"{name}, viscosity {nu}"
