@@ -43,7 +43,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SUBSTEPS", "VISCOSITIES", "agrees_at_4x",
+__all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SUBSTEPS", "VISCOSITIES", "agrees",
+           "agrees_at_4x",
            "cantilever_rows", "cost_rows", "f64", "height_loss", "main", "motion_rows", "pct",
            "render", "robots", "rollout", "sag_rows", "uncoloured", "viscosity_rows"]
 
@@ -54,7 +55,7 @@ from bench.physics import machine, versions, write_section  # noqa: E402
 from softjax import physics  # noqa: E402
 from softjax.coevo import developmental  # noqa: E402
 from softjax.lsystem import TABLE2, grow, random_genome  # noqa: E402
-from softjax.mesh import caterpillar, caterpillar_ventral_muscles, place_on_ground  # noqa: E402
+from softjax.mesh import caterpillar, place_on_ground  # noqa: E402
 from softjax.mesh.shapes import box  # noqa: E402
 from softjax.physics import rollout as physics_rollout  # noqa: E402
 from softjax.physics import statics  # noqa: E402
@@ -209,9 +210,7 @@ def robots():
     # the force muscles as tests/test_physics.py's ventral-wave test runs them: 2 cm patches,
     # edges switched instantly, a faster wave (period 30, duty 1/2)
     force = dataclasses.replace(gait, muscle_model="force", smooth_wave=False, muscle_radius=0.02)
-    segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # front to back, a side
-    fast_belly = physics.Muscles.create(caterpillar_ventral_muscles(body), period=30,
-                                        phase=(-segment % 4) * 7.5, duty=0.5)
+    fast_belly = belly_wave(body, period=30, duty=0.5)
     out = [
         ("caterpillar, flank wave (README), GAIT", body, stiff, flank_wave(body), None, 600,
          gait),
@@ -336,13 +335,18 @@ def pct(x):
     return f"{100 * x:.3f} %"
 
 
+def agrees(coarse: float, fine: float, failed: bool) -> bool:
+    """The fidelity goal: a distance at the default substeps within 15 % + 2 mm of the one at
+    4x them, without failing at the default."""
+    return abs(coarse - fine) <= 0.15 * abs(fine) + 0.002 and not failed
+
+
 def agrees_at_4x(row: dict, n: int) -> str:
-    """"yes" when the distance at `n` substeps is within 15 % + 2 mm of that at 4n and
-    the body did not fail at `n`, "no" otherwise, "" when the row lacks 4n."""
+    """"yes" or "no" (`agrees`) for a row's distances at `n` and 4n substeps, "" when the
+    row lacks 4n."""
     if f"d_{4 * n}" not in row:
         return ""
-    a, b = row[f"d_{n}"], row[f"d_{4 * n}"]
-    return "yes" if abs(a - b) <= 0.15 * abs(b) + 0.002 and not row[f"failed_{n}"] else "no"
+    return "yes" if agrees(row[f"d_{n}"], row[f"d_{4 * n}"], row[f"failed_{n}"]) else "no"
 
 
 def render(sag, cant, motion, visc, cost, substeps) -> str:

@@ -29,7 +29,7 @@ from datetime import date
 import jax
 import numpy as np
 
-from bench.fidelity import f64, rollout, uncoloured
+from bench.fidelity import agrees, f64, rollout, uncoloured
 from bench.physics import machine, versions, write_section
 from softjax import lsystem, physics
 from softjax.coevo import developmental
@@ -89,8 +89,7 @@ def main(argv=None) -> None:
                     m.vertex_mask)[:, None])
                 row.setdefault(f"ensemble_{n}", []).append(distance(moved, n)[0])
         a, b = row[f"d_{sim.substeps}"], row[f"d_{FACTOR * sim.substeps}"]
-        row["agrees"] = bool(abs(a - b) <= 0.15 * abs(b) + 0.002
-                             and not row[f"failed_{sim.substeps}"])
+        row["agrees"] = agrees(a, b, row[f"failed_{sim.substeps}"])
         rows.append(row)
         print(json.dumps(row), flush=True)
     print(json.dumps({"bodies": len(rows), "agree": sum(r["agrees"] for r in rows),

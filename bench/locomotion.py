@@ -64,12 +64,13 @@ def body_length(mesh) -> float:
     return float(x.max() - x.min())
 
 
-def belly_wave(mesh) -> physics.Muscles:
-    """A tail-to-head wave along the belly: one segment of the 8 ventral muscles (both
-    sides in step) at a time, 15 steps each, a period of 60 steps."""
+def belly_wave(mesh, period: float = 60, duty: float = 0.25) -> physics.Muscles:
+    """A tail-to-head wave along the belly: the 8 ventral muscles (both sides in step), a
+    segment starting every quarter `period` from tail to head, each on for `duty` of it (by
+    default one segment at a time, 15 steps each, a period of 60 steps)."""
     segment = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # front to back
-    return physics.Muscles.create(caterpillar_ventral_muscles(mesh), period=60,
-                                  phase=(-segment % 4) * 15, duty=0.25)
+    return physics.Muscles.create(caterpillar_ventral_muscles(mesh), period=period,
+                                  phase=(-segment % 4) * period / 4, duty=duty)
 
 
 def flank_wave(mesh) -> physics.Muscles:
