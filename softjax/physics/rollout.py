@@ -350,8 +350,8 @@ def simulate_bodies(
     The same numbers as `jax.vmap(simulate, in_axes=(0, None, None))` (to float rounding),
     much faster: the bodies are laid side by side as one disjoint mesh
     (`disjoint_union`), so every gather and scatter indexes one array instead of a batch
-    of them (XLA CPU runs a batched scatter an order of magnitude slower than a flat one). Each body keeps its
-    own centroid and failure flag: a body that fails is frozen alone.
+    of them (XLA CPU runs a batched scatter an order of magnitude slower than a flat one).
+    Each body keeps its own centroid and failure flag: a body that fails is frozen alone.
 
     Args:
         meshes: a stacked `TetMesh` (leaves with a leading axis `B`), placed where they
