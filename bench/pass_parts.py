@@ -6,7 +6,8 @@ runs `--passes` times in a `fori_loop` under `softjax.compiler.jit`, the parts t
 turn for `--repeats` rounds (`run`), and is reported in ns per tet and body. The parts:
 
 * the whole pass: `solver.gauss_seidel` with `solver.position_rows`, as `step` runs it
-  (also for 12 and 16 bodies: a population short of whole vectors of 8);
+  (also for 8, 12 and 16 bodies: one vector of 8 floats, a population
+  short of whole vectors, two vectors; `population_batch` pads the first two to 16);
 * gathers and scatter-adds alone: each colour's `x[t]` and `a.at[t].add`, no arithmetic;
 * `constraints.tet_terms` and the scatter of its gradients, without the multiplier step;
 * the element costs behind the formulation (docs/performance.md): `jnp.cbrt` against
@@ -96,6 +97,7 @@ def parts(passes: int, population: int = 40):
 
     return {
         "the whole pass": (loop(whole), x, passes * per_pass, "tet and body"),
+        "the whole pass, 8 bodies": whole_of(8),
         "the whole pass, 12 bodies": whole_of(12),
         "the whole pass, 16 bodies": whole_of(16),
         "gathers and scatter-adds alone": (loop(moves), x, passes * per_pass, "tet and body"),

@@ -454,6 +454,8 @@ def test_automatic_batches_keep_the_state_within_budget():
     per_body = 3 * mesh.vertices.shape[0] * 3 * 4
     assert physics_rollout.population_batch(mesh, 40) == 40  # the standard scene runs as one batch
     assert physics_rollout.population_batch(mesh, 12) == 16  # padded to whole vectors
+    assert physics_rollout.population_batch(mesh, 8) == 16  # one vector pads to two
+    assert physics_rollout.population_batch(mesh, 20) == 24
     assert physics_rollout.population_batch(mesh, 5) == 5  # not below one vector
     for n in (160, 640, 1000):
         b = physics_rollout.population_batch(mesh, n)
