@@ -1,0 +1,9 @@
+- time: '2026-12-24T18:18:22'
+  resume: false
+  overrides:
+  - scheme=gait_material
+  - preset=paper
+  - mesh=low
+  - seed=0
+  - run_dir=runs/paper_gm_s0
+  - checkpoint.every=1
