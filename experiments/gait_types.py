@@ -12,6 +12,13 @@ body's motion in a replay at the run's own settings (`softjax.gait.motion`: alon
 axis, head or tail first, or sideways; `coevo.fitness.locomotion`: a gait or a transient).
 The report counts each type per cell (mesh and switches), so a type that belongs to a mesh
 shows as a column that changes down the table.
+
+    python -m experiments.gait_types --random ROWS.json   # the motions' null, per mesh
+
+`--random` rolls out, on each Gait-Material mesh, random gaits (the GA's first draw) and the
+hand-made wave at the scheme's best-guess material and `presets.GAIT`, and reports how often
+those that move go sideways, and which way the furthest of them go (`random_motions`,
+`random_summary`): what the body does with a gait before evolution chooses among them.
 """
 
 from __future__ import annotations
@@ -26,7 +33,8 @@ from experiments import outputs, robots, statistics
 from softjax import gait as gaitlib
 from softjax.coevo import fitness as fitnesslib
 
-__all__ = ["WHICH", "main", "report", "sweep_rows", "typed"]
+__all__ = ["MOVING", "WHICH", "main", "random_motions", "random_report", "random_summary",
+           "report", "sweep_rows", "typed"]
 
 
 def typed(run: Path, best: dict) -> dict:
@@ -86,12 +94,92 @@ def report(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+# the least net displacement (m) of a random gait that counts as moving (as the lozenge's)
+MOVING = 0.01
+
+
+def random_motions(resolutions=("low", "medlow", "med"), num: int = 48, steps: int = 240,
+                   seed: int = 7) -> dict:
+    """`{mesh: rows}`: on each Gait-Material caterpillar, `num` random gaits (`gait.uniform`
+    within `gait.bounds`, key `seed`) and then the hand-made wave (`gait.peristaltic`, the
+    last row), at the best-guess material and `presets.GAIT` for `steps` steps; each row the
+    gait's `gait.motion` and whether its body failed."""
+    import jax
+    import jax.numpy as jnp
+
+    from softjax import physics
+    from softjax.coevo import gait_material
+    from softjax.mesh.muscles import gait_material_muscles
+    from softjax.physics import presets
+
+    material = physics.Material.best_guess()
+    out = {}
+    for res in resolutions:
+        mesh = gait_material.body(res)
+        pairs = gait_material_muscles(mesh)
+        lower, upper = gaitlib.bounds(len(pairs))
+        gaits = jnp.concatenate([gaitlib.uniform(jax.random.PRNGKey(seed), num, lower, upper),
+                                 jnp.asarray(gaitlib.peristaltic(mesh, pairs))[None]])
+        muscles = gaitlib.to_muscles(jnp.broadcast_to(pairs, (num + 1,) + pairs.shape), gaits)
+        run = jax.jit(jax.vmap(lambda m, mesh=mesh: physics.simulate(
+            mesh, material, steps, muscles=m, config=presets.GAIT)))
+        result = run(muscles)
+        centroid, failed = np.asarray(result.centroid, float), np.asarray(result.failed)
+        out[res] = [{**gaitlib.motion(centroid[i]), "failed": bool(failed[i])}
+                    for i in range(num + 1)]
+    return out
+
+
+def random_summary(rows: list[dict], top: int = 5) -> dict:
+    """Of one mesh's `random_motions` rows (the wave last): how many random gaits move
+    (`MOVING` or more, not failed), how many of those go sideways, how many of the `top`
+    furthest, the median and largest distance of each direction (m), and the wave's motion."""
+    *draws, wave = rows
+    moving = [r for r in draws if not r["failed"] and r["distance"] >= MOVING]
+    side = [r["distance"] for r in moving if r["direction"] == "sideways"]
+    along = [r["distance"] for r in moving if r["direction"] != "sideways"]
+    furthest = sorted(moving, key=lambda r: -r["distance"])[:top]
+    stat = lambda f, v: float(f(v)) if v else float("nan")
+    return {"gaits": len(draws), "moving": len(moving), "sideways": len(side),
+            "top": len(furthest),
+            "top_sideways": sum(r["direction"] == "sideways" for r in furthest),
+            "median_sideways": stat(np.median, side), "median_along": stat(np.median, along),
+            "furthest_sideways": stat(max, side), "furthest_along": stat(max, along),
+            "wave_angle": wave["angle"], "wave_direction": wave["direction"]}
+
+
+def random_report(results: dict) -> str:
+    lines = ["| mesh | random gaits | moving | sideways | sideways of the 5 furthest | "
+             "median distance, sideways / along (cm) | furthest, sideways / along (cm) | "
+             "the wave's angle, degrees |", "|---|---:|---:|---:|---:|---|---|---:|"]
+    for res, rows in results.items():
+        s = random_summary(rows)
+        cm = lambda a, b: f"{100 * a:.1f} / {100 * b:.1f}"
+        lines.append(f"| {res} | {s['gaits']} | {s['moving']} | {s['sideways']} | "
+                     f"{s['top_sideways']} of {s['top']} | "
+                     f"{cm(s['median_sideways'], s['median_along'])} | "
+                     f"{cm(s['furthest_sideways'], s['furthest_along'])} | "
+                     f"{s['wave_angle']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("sweep", type=Path)
+    parser.add_argument("sweep", type=Path, nargs="?")
     parser.add_argument("--which", choices=WHICH, default="last",
                         help="type the last generation's bests (Table 1's) or the runs' bests")
+    parser.add_argument("--random", type=Path, metavar="ROWS",
+                        help="roll out random gaits on each mesh instead, rows to ROWS (json)")
     args = parser.parse_args(argv)
+    if args.random is not None:
+        if args.sweep is not None:
+            parser.error("--random takes no sweep folder")
+        results = random_motions()
+        outputs.write_json(args.random, results)
+        print(random_report(results))
+        return
+    if args.sweep is None:
+        parser.error("give a sweep folder (or --random ROWS)")
     rows = sweep_rows(args.sweep, args.which)
     name = "gait_types" if args.which == "last" else "gait_types_run"
     outputs.write_json(args.sweep / f"{name}.json", rows)

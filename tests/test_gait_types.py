@@ -114,3 +114,46 @@ def test_the_sweep_report_counts_each_type_per_cell():
     assert ("| low:0 | 2 | mixed rhythm 2 | along the axis 1, sideways 1 | tail first 1 | 40 "
             "| gait 2 |") in text
     assert "| med:1 | 1 | in step, to the head 1 | along the axis 1 | tail first 1 | 2 |" in text
+
+
+def test_the_random_gaits_null_counts_moving_sideways_and_the_furthest():
+    from experiments.gait_types import MOVING, random_report, random_summary
+
+    def path(dx, dy):  # a centroid path from the origin to (dx, dy)
+        return gaitlib.motion(np.array([[0.0, 0.0, 0.1], [dx, dy, 0.1]]))
+
+    rows = [dict(path(0.03, 0.001), failed=False),  # along, the furthest
+            dict(path(0.001, 0.02), failed=False),  # sideways, second
+            dict(path(0.0, 0.5), failed=True),  # failed: not counted however far
+            dict(path(MOVING / 2, 0.0), failed=False),  # below MOVING: not moving
+            dict(path(-0.012, -0.012 * np.tan(np.radians(46))), failed=False),  # just sideways
+            dict(path(-0.06, 0.0), failed=False)]  # the wave, last: not a random gait
+    s = random_summary(rows, top=2)
+    assert (s["gaits"], s["moving"], s["sideways"]) == (5, 3, 2)
+    assert (s["top"], s["top_sideways"]) == (2, 1)
+    assert s["furthest_along"] == pytest.approx(np.hypot(0.03, 0.001))
+    assert s["median_sideways"] == pytest.approx(np.median(
+        [np.hypot(0.001, 0.02), 0.012 / np.cos(np.radians(46))]))
+    assert s["wave_direction"] == "along the axis" and s["wave_angle"] == pytest.approx(0.0)
+    assert "| low | 5 | 3 | 2 | 2 of 3 |" in random_report({"low": rows})
+
+
+@pytest.mark.parametrize("resolution", ["low", "medlow", "med"])
+def test_the_caterpillar_and_its_muscles_are_left_right_mirror_images(resolution):
+    # no handedness of the mesh (its tets included) or of the muscles can turn a gait: a
+    # gait that goes sideways does so by its own asymmetry (RESULTS.md, "Gait types")
+    mesh = gait_material.body(resolution)
+    v = np.asarray(mesh.vertices, np.float64)
+    real = np.asarray(mesh.vertex_mask)
+    mid = 0.5 * (v[real, 1].min() + v[real, 1].max())
+    key = lambda p: tuple(np.round(p * 1e6).astype(np.int64))
+    index = {key(p): i for i, p in enumerate(v) if real[i]}
+    mirror = np.full(len(v), -1)
+    for i in np.flatnonzero(real):
+        mirror[i] = index.get(key(v[i] * [1, -1, 1] + [0, 2 * mid, 0]), -1)
+    assert np.all(mirror[real] >= 0)
+    tets = np.asarray(mesh.tets)[np.asarray(mesh.tet_mask)]
+    as_set = lambda ts: {tuple(sorted(t)) for t in ts}
+    assert as_set(mirror[tets]) == as_set(tets)
+    pairs = np.asarray(meshlib.gait_material_muscles(mesh))
+    np.testing.assert_array_equal(mirror[pairs[:4]], pairs[4:])  # rows 4..7 mirror 0..3
