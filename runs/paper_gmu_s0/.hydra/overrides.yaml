@@ -1,0 +1,5 @@
+- scheme=gait_muscle
+- preset=paper
+- seed=0
+- run_dir=runs/paper_gmu_s0
+- checkpoint.every=1

@@ -1,0 +1,8 @@
+- time: '2026-12-24T19:18:49'
+  resume: false
+  overrides:
+  - scheme=gait_muscle
+  - preset=paper
+  - seed=0
+  - run_dir=runs/paper_gmu_s0
+  - checkpoint.every=1
