@@ -141,7 +141,7 @@ def test_the_random_gaits_null_counts_moving_sideways_and_the_furthest():
 @pytest.mark.parametrize("resolution", ["low", "medlow", "med"])
 def test_the_caterpillar_and_its_muscles_are_left_right_mirror_images(resolution):
     # no handedness of the mesh (its tets included) or of the muscles can turn a gait: a
-    # gait that goes sideways does so by its own asymmetry (RESULTS.md, "Gait types")
+    # gait that goes sideways does so by its own asymmetry (the gait types in RESULTS.md)
     mesh = gait_material.body(resolution)
     v = np.asarray(mesh.vertices, np.float64)
     real = np.asarray(mesh.vertex_mask)
