@@ -456,6 +456,10 @@ def test_automatic_batches_keep_the_state_within_budget():
     assert physics_rollout.population_batch(mesh, 12) == 16  # padded to whole vectors
     assert physics_rollout.population_batch(mesh, 8) == 16  # one vector pads to two
     assert physics_rollout.population_batch(mesh, 20) == 24
+    big = block(16, 10, 10)  # room for fewer than 16 bodies: a batch stays within budget
+    big_body = 3 * big.vertices.shape[0] * 3 * 4
+    assert 8 * big_body <= physics_rollout.BATCH_STATE_BYTES < 16 * big_body
+    assert physics_rollout.population_batch(big, 8) == 8
     assert physics_rollout.population_batch(mesh, 5) == 5  # not below one vector
     for n in (160, 640, 1000):
         b = physics_rollout.population_batch(mesh, n)

@@ -270,17 +270,17 @@ BATCH_STATE_BYTES = 1 << 20
 def population_batch(mesh: TetMesh, num_bodies: int, dtype=jnp.float32) -> int:
     """How many bodies of `mesh` `simulate_population` simulates at once: all of them while
     their state fits `BATCH_STATE_BYTES`, else equal batches that do; from 8 bodies a
-    multiple of 8 (the CPU's vector width in floats) and at least 16, the population padded
-    with copies of its first body. A population that does not fill its last vector, 12
-    bodies say, runs every kernel's tail one body at a time, and one of exactly one vector
-    (8) is compiled worse than two: 8 and 12 bodies each took longer than 16
-    (BENCHMARKS.md, "The Gauss-Seidel pass")."""
+    multiple of 8 (the CPU's vector width in floats), and at least 16 where the budget holds
+    16, the population padded with copies of its first body. A population that does not
+    fill its last vector, 12 bodies say, runs every kernel's tail one body at a time, and one
+    of exactly one vector (8) is compiled worse than two: 8 and 12 bodies each took longer
+    than 16 (BENCHMARKS.md, "The Gauss-Seidel pass")."""
     per_body = 3 * mesh.vertices.shape[0] * 3 * jnp.dtype(dtype).itemsize
-    largest = max(16, BATCH_STATE_BYTES // per_body // 8 * 8)
+    largest = max(8, BATCH_STATE_BYTES // per_body // 8 * 8)
     if num_bodies < 8:
         return num_bodies
     if num_bodies <= largest:
-        return padded_size(max(num_bodies, 16), 8)
+        return min(padded_size(max(num_bodies, 16), 8), largest)
     batches = padded_size(num_bodies, largest) // largest
     return padded_size(padded_size(num_bodies, batches) // batches, 8)
 
