@@ -16,9 +16,10 @@ shows as a column that changes down the table.
     python -m experiments.gait_types --random ROWS.json   # the motions' null, per mesh
 
 `--random` rolls out, on each Gait-Material mesh, random gaits (the GA's first draw) and the
-hand-made wave at the scheme's best-guess material and `presets.GAIT`, and reports how often
-those that move go sideways, and which way the furthest of them go (`random_motions`,
-`random_summary`): what the body does with a gait before evolution chooses among them.
+hand-made wave at the best-guess material and the scheme's `sim` (`experiments.lozenge`'s
+null, on the caterpillar), and reports how often those that move go sideways, and which way
+the furthest of them go (`random_motions`, `random_summary`): what the body does with a gait
+before evolution chooses among them.
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ from experiments import outputs, robots, statistics
 from softjax import gait as gaitlib
 from softjax.coevo import fitness as fitnesslib
 
-__all__ = ["MOVING", "WHICH", "main", "random_motions", "random_report", "random_summary",
-           "report", "sweep_rows", "typed"]
+__all__ = ["WHICH", "main", "random_motions", "random_report", "random_summary", "report",
+           "sweep_rows", "typed"]
 
 
 def typed(run: Path, best: dict) -> dict:
@@ -94,58 +95,45 @@ def report(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# the least net displacement (m) of a random gait that counts as moving (as the lozenge's)
-MOVING = 0.01
-
-
 def random_motions(resolutions=("low", "medlow", "med"), num: int = 48, steps: int = 240,
                    seed: int = 7) -> dict:
-    """`{mesh: rows}`: on each Gait-Material caterpillar, `num` random gaits (`gait.uniform`
-    within `gait.bounds`, key `seed`) and then the hand-made wave (`gait.peristaltic`, the
-    last row), at the best-guess material and `presets.GAIT` for `steps` steps; each row the
-    gait's `gait.motion` and whether its body failed."""
-    import jax
-    import jax.numpy as jnp
-
-    from softjax import physics
+    """`{mesh: rows}`: on each Gait-Material caterpillar, `num` random gaits and then the
+    hand-made wave (the last row), as `experiments.lozenge.random_gaits` rolls them out (the
+    GA's first draw, key `seed`, at the best-guess material and the scheme's `sim`) for
+    `steps` steps; each row the net displacement's `distance` and `angle` (`gait.motion`)
+    and whether its body failed."""
+    from experiments import lozenge
     from softjax.coevo import gait_material
-    from softjax.mesh.muscles import gait_material_muscles
-    from softjax.physics import presets
 
-    material = physics.Material.best_guess()
     out = {}
     for res in resolutions:
-        mesh = gait_material.body(res)
-        pairs = gait_material_muscles(mesh)
-        lower, upper = gaitlib.bounds(len(pairs))
-        gaits = jnp.concatenate([gaitlib.uniform(jax.random.PRNGKey(seed), num, lower, upper),
-                                 jnp.asarray(gaitlib.peristaltic(mesh, pairs))[None]])
-        muscles = gaitlib.to_muscles(jnp.broadcast_to(pairs, (num + 1,) + pairs.shape), gaits)
-        run = jax.jit(jax.vmap(lambda m, mesh=mesh: physics.simulate(
-            mesh, material, steps, muscles=m, config=presets.GAIT)))
-        result = run(muscles)
-        centroid, failed = np.asarray(result.centroid, float), np.asarray(result.failed)
-        out[res] = [{**gaitlib.motion(centroid[i]), "failed": bool(failed[i])}
-                    for i in range(num + 1)]
+        null = lozenge.random_gaits(gait_material.Config(end_resolution=res, steps=steps),
+                                    num, seed)
+        out[res] = [{"distance": d, "angle": a, "failed": bool(f)} for d, a, f in
+                    zip(null["distance"], null["angle"], null["failed"], strict=True)]
+        out[res].append({**null["reference"], "failed": False})
     return out
 
 
 def random_summary(rows: list[dict], top: int = 5) -> dict:
     """Of one mesh's `random_motions` rows (the wave last): how many random gaits move
-    (`MOVING` or more, not failed), how many of those go sideways, how many of the `top`
-    furthest, the median and largest distance of each direction (m), and the wave's motion."""
+    (`lozenge.MOVED` or more, not failed), how many of those go sideways (past
+    `gait.SIDEWAYS`), how many of the `top` furthest, the median and largest distance of each
+    direction (m), and the wave's angle."""
+    from experiments.lozenge import MOVED
+
     *draws, wave = rows
-    moving = [r for r in draws if not r["failed"] and r["distance"] >= MOVING]
-    side = [r["distance"] for r in moving if r["direction"] == "sideways"]
-    along = [r["distance"] for r in moving if r["direction"] != "sideways"]
+    sideways = lambda r: r["angle"] > gaitlib.SIDEWAYS
+    moving = [r for r in draws if not r["failed"] and r["distance"] >= MOVED]
+    side = [r["distance"] for r in moving if sideways(r)]
+    along = [r["distance"] for r in moving if not sideways(r)]
     furthest = sorted(moving, key=lambda r: -r["distance"])[:top]
     stat = lambda f, v: float(f(v)) if v else float("nan")
     return {"gaits": len(draws), "moving": len(moving), "sideways": len(side),
-            "top": len(furthest),
-            "top_sideways": sum(r["direction"] == "sideways" for r in furthest),
+            "top": len(furthest), "top_sideways": sum(map(sideways, furthest)),
             "median_sideways": stat(np.median, side), "median_along": stat(np.median, along),
             "furthest_sideways": stat(max, side), "furthest_along": stat(max, along),
-            "wave_angle": wave["angle"], "wave_direction": wave["direction"]}
+            "wave_angle": wave["angle"], "wave_sideways": sideways(wave)}
 
 
 def random_report(results: dict) -> str:

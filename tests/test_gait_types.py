@@ -117,7 +117,8 @@ def test_the_sweep_report_counts_each_type_per_cell():
 
 
 def test_the_random_gaits_null_counts_moving_sideways_and_the_furthest():
-    from experiments.gait_types import MOVING, random_report, random_summary
+    from experiments.gait_types import random_report, random_summary
+    from experiments.lozenge import MOVED
 
     def path(dx, dy):  # a centroid path from the origin to (dx, dy)
         return gaitlib.motion(np.array([[0.0, 0.0, 0.1], [dx, dy, 0.1]]))
@@ -125,7 +126,7 @@ def test_the_random_gaits_null_counts_moving_sideways_and_the_furthest():
     rows = [dict(path(0.03, 0.001), failed=False),  # along, the furthest
             dict(path(0.001, 0.02), failed=False),  # sideways, second
             dict(path(0.0, 0.5), failed=True),  # failed: not counted however far
-            dict(path(MOVING / 2, 0.0), failed=False),  # below MOVING: not moving
+            dict(path(MOVED / 2, 0.0), failed=False),  # below MOVING: not moving
             dict(path(-0.012, -0.012 * np.tan(np.radians(46))), failed=False),  # just sideways
             dict(path(-0.06, 0.0), failed=False)]  # the wave, last: not a random gait
     s = random_summary(rows, top=2)
@@ -134,7 +135,7 @@ def test_the_random_gaits_null_counts_moving_sideways_and_the_furthest():
     assert s["furthest_along"] == pytest.approx(np.hypot(0.03, 0.001))
     assert s["median_sideways"] == pytest.approx(np.median(
         [np.hypot(0.001, 0.02), 0.012 / np.cos(np.radians(46))]))
-    assert s["wave_direction"] == "along the axis" and s["wave_angle"] == pytest.approx(0.0)
+    assert not s["wave_sideways"] and s["wave_angle"] == pytest.approx(0.0)
     assert "| low | 5 | 3 | 2 | 2 of 3 |" in random_report({"low": rows})
 
 
