@@ -16,8 +16,8 @@ Five tables, each against physics rather than against the solver's earlier numbe
   setting's;
 * **cost**: wall seconds per simulated second of each setting, in this run.
 
-Everything that is compared across substeps runs in float64: at 64 and more substeps float32
-round-off alone makes a resting body jitter (measured), which is not what is asked here.
+Everything that is compared across substeps runs in float64, so that a table shows the
+physics against the step alone (float32 follows it: tests/test_precision.py).
 
     python -m bench.fidelity              # 8 to 128 substeps, writes BENCHMARKS.md
     python -m bench.fidelity --quick      # 8 to 64 substeps

@@ -1,7 +1,8 @@
 """What one Gauss-Seidel pass costs, part by part, on the standard scene; writes BENCHMARKS.md.
 
 The standard scene's 16x4x4 block (`bench.physics`: 1280 tets, 38 colours) shared by 40
-bodies, its positions moved by 3 mm at random so that every constraint is loaded; each part
+bodies, its vertices displaced 3 mm at random from the rest shape where the frame begins
+(the form `solver.step` projects) so that every constraint is loaded; each part
 runs `--passes` times in a `fori_loop` under `softjax.compiler.jit`, the parts timed in
 turn for `--repeats` rounds (`run`), and is reported in ns per tet and body. The parts:
 
@@ -38,9 +39,11 @@ def _scene(population: int):
     full = lambda v: jnp.full((population,), v, jnp.float32)
     material = physics.Material(full(1.0), full(1.0), full(0.5), full(0.5))
     model, state = physics.init(mesh, material, config=config, num_bodies=population)
-    x = state.positions + 0.003 * jax.random.normal(jax.random.PRNGKey(0), state.positions.shape)
-    params = solver.Parameters(model, jnp.ones((population,), jnp.float32))
-    return model, params, config.dt / config.substeps, x
+    # as `solver.step` runs a pass: displacements from where the frame began
+    u = 0.003 * jax.random.normal(jax.random.PRNGKey(0), state.positions.shape)
+    params = solver.Parameters(model, jnp.ones((population,), jnp.float32),
+                               origin=state.positions)
+    return model, params, config.dt / config.substeps, u
 
 
 def parts(passes: int, population: int = 40):
@@ -74,7 +77,7 @@ def parts(passes: int, population: int = 40):
     def terms(_, a):  # the terms of every colour, moved by their gradients: no 2 x 2 solve
         for colour in range(colours):
             idx = jnp.maximum(table[colour], 0)
-            t, c, g = constraints.tet_terms(model, a, idx, params.rest)
+            t, c, g = constraints.tet_terms(model, a, idx, params.rest, params.start)
             e = 1e-9 * (g[:, 0] + g[:, 1] + c[:, :1, None])
             a = a.at[t].add(jnp.concatenate([-jnp.sum(e, 1, keepdims=True), e], 1))
         return a
@@ -159,7 +162,7 @@ def main(argv=None) -> None:
         measured(f"python -m bench.pass_parts --passes {args.passes} --repeats {args.repeats}",
                  load0, load1)
         + " One process. The standard scene's 16x4x4 block (1280 tets, 38 colours), 40 "
-        "bodies, positions moved 3 mm at random, float32; medians. What the formulation "
+        "bodies, vertices displaced 3 mm at random, float32; medians. What the formulation "
         "does about each row is in docs/performance.md.\n\n" + table(rows) + "\n")
     write_section(args.output, "The Gauss-Seidel pass", body)
     print(f"wrote {args.output}")

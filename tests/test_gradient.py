@@ -188,14 +188,16 @@ def test_gradients_are_finite_at_rest_in_contact_and_at_zero_displacement():
 def test_float32_gradient_through_a_fall_and_landing_is_the_float64_one():
     # A body falling at its rest shape is at rest to within rounding, where the isochoric
     # constraint sqrt(Ibar - 3) has no derivative; in float32 its rounding once made this
-    # gradient overflow to NaN within 3 frames (before the landing, 4 frames in).
+    # gradient overflow to NaN within 3 frames (before the landing, 4 frames in). After the
+    # landing, positions moved in float32 (not displacements, `solver.step`) left the
+    # derivative 1.5e-3 off float64's by frame 20; moved in displacements, 4e-7.
     from softjax.mesh import place_on_ground
 
     def height(dtype):
         mesh = place_on_ground(box(2, 1, 1, cell=0.1), 0.02)
         mesh = dataclasses.replace(mesh, vertices=mesh.vertices.astype(dtype))
         return lambda s: physics.simulate(mesh, physics.Material(s, s, 0.6, 0.5),
-                                          12).centroid[-1, 2]
+                                          20).centroid[-1, 2]
 
     g32 = float(jax.jit(jax.grad(height(jnp.float32)))(jnp.float32(0.9)))
     with jax.enable_x64(True):
@@ -205,7 +207,7 @@ def test_float32_gradient_through_a_fall_and_landing_is_the_float64_one():
         fd = (float(f64(0.9 + eps)) - float(f64(0.9 - eps))) / (2 * eps)
     assert abs(fd) > 1e-4  # the landing's rebound depends on the stiffness
     assert g64 == pytest.approx(fd, rel=1e-4)
-    assert g32 == pytest.approx(g64, rel=1e-2)
+    assert g32 == pytest.approx(g64, rel=1e-4)
 
 
 @functools.cache

@@ -143,7 +143,7 @@ def test_sag_does_not_depend_on_the_mesh():
 # hybrid differs from auto only in the rows a colouring missed (none here): -m slow
 @pytest.mark.parametrize("solver", ["auto", pytest.param("hybrid", marks=pytest.mark.slow)])
 def test_sag_agrees_with_four_times_the_substeps(solver):
-    # float64: at 4x the substeps float32 round-off makes a resting body jitter (measured).
+    # float64, the physics alone (float32 rests as float64 does: tests/test_precision.py).
     # "hybrid" here colours the mesh in jit (another colouring, another sweep order).
     with jax.enable_x64(True):
         mesh = column(0.1)
@@ -560,8 +560,8 @@ def test_uncoloured_bodies_resolve_their_solver_as_one_body_does():
     # the same derivative through the skipped passes
     table = np.asarray(jax.vmap(physics.model.colour)(meshes).tet_colours)
     assert not np.any(table[:, -1] >= 0) and np.any(table[:, 0] >= 0)
-    # (float64: in float32 these derivatives after the landing carry rounding noise of about
-    # 1e-3 m per unit stiffness)
+    # (float64: the two paths agree to 1e-7 of the derivative there; float32's rounding is
+    # checked against float64 in tests/test_precision.py and test_gradient.py)
     lift = lambda run: lambda s: jnp.sum(run(physics.Material(s, s, 0.6, 0.5)).centroid[:, -1, 2])
     with jax.enable_x64(True):
         m64 = dataclasses.replace(meshes, vertices=meshes.vertices.astype(jnp.float64))

@@ -30,7 +30,7 @@ from softjax.physics.types import Model
 
 __all__ = ["J_MIN", "REST_STRAIN", "RestShape", "cross", "cube_root", "displacement", "dot3",
            "edge_cofactors", "energy_density", "multiplier_step", "rest_edges", "rest_inverse",
-           "rest_metric", "rest_shape", "sum3", "tet_terms"]
+           "rest_metric", "rest_shape", "strain_edges", "sum3", "tet_terms"]
 
 
 def cross(a, b):
@@ -127,20 +127,36 @@ def cube_root(x):
     return y - (y * y * y - x) / (3.0 * y * y)
 
 
-def tet_terms(model: Model, x, idx, rest: RestShape | None = None):
+def strain_edges(model: Model, x, rest: RestShape):
+    """Every tet's edges at positions `x` less its rest edges, `[T, k, i, P]`: the strain a
+    frame starts from, for `tet_terms`'s `start`."""
+    p = x[model.mesh.tets]
+    return p[:, 1:] - p[:, :1] - rest.edges
+
+
+def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
     """The constraint values `c` `[W, 2, P]` and their gradients with respect to the tets'
     edges `g` `[W, 2, k, i, P]` (edge k from vertex 0: vertex `k + 1` has gradient `g_k`,
     vertex 0 minus their sum) for the tet rows `idx`.
 
     `rest`: the rest shape to pull towards (`rest_shape`; default the passive one). The
     active strain of contractile muscles is isochoric, so `det D_a = det D_m` and
-    `rest_det_inverse` holds for it too."""
+    `rest_det_inverse` holds for it too.
+
+    `start`: with it, `x` are the vertices' displacements within a frame and `start` the
+    tets' strain edges where the frame began (`strain_edges`); the strain is their sum, so
+    float32 keeps it to rounding units of the strain, not of the positions (the solver's
+    `step`)."""
     rest = rest_shape(model) if rest is None else rest
     t = model.mesh.tets[idx]
     p = x[t]  # [W, 4, 3, P]
-    d = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
     d0, q = rest.edges[idx], rest.metric[idx][:, :, :, None]  # [W, k, i, P'], [W, k, l, 1, P']
-    u = d - d0
+    if start is None:
+        d = p[:, 1:] - p[:, :1]  # [W, k, i, P]: edge k from vertex 0, component i
+        u = d - d0
+    else:
+        u = start[idx] + (p[:, 1:] - p[:, :1])
+        d = d0 + u
     qd = jnp.sum(q * d[:, None], 2)  # sum_l Q_kl d_l, [W, k, i, P]
     # tr F^T F - 3 = sum_kl Q_kl (d_k . d_l - d0_k . d0_l) = sum_kl Q_kl (u_k . d_l + d0_k . u_l)
     ic3 = sum3(jnp.sum(u * (qd + rest.metric_edges[idx]), 1))  # [W, P]

@@ -7,18 +7,27 @@ import jax.numpy as jnp
 
 from softjax.physics.types import Model
 
-__all__ = ["ground_contact", "project_ties", "safe_div"]
+__all__ = ["ground_contact", "project_ties", "safe_div", "tie_offsets"]
 
 
 def safe_div(num, den):
     return num / jnp.where(den > 0, den, 1.0) * (den > 0)
 
 
-def project_ties(model: Model, x):
-    """Hold each hanging node at the midpoint of its edge (a hard constraint, Jacobi)."""
+def tie_offsets(model: Model, x):
+    """Each hanging node's offset from the midpoint of its edge at positions `x`, `[N, 3, P]`
+    (`project_ties`'s `offset`)."""
+    ties = model.mesh.ties
+    return x[ties[:, 0]] - 0.5 * (x[ties[:, 1]] + x[ties[:, 2]])
+
+
+def project_ties(model: Model, x, offset=0.0):
+    """Hold each hanging node at the midpoint of its edge (a hard constraint, Jacobi). `x`
+    are positions, or displacements from positions whose ties are off by `offset`
+    (`tie_offsets`)."""
     ties, w = model.mesh.ties, model.inv_mass
     h, a, b = ties[:, 0], ties[:, 1], ties[:, 2]
-    c = x[h] - 0.5 * (x[a] + x[b])  # [N, 3, P]
+    c = offset + (x[h] - 0.5 * (x[a] + x[b]))  # [N, 3, P]
     denom = w[h] + 0.25 * (w[a] + w[b])
     s = jnp.where(model.mesh.tie_mask, safe_div(1.0, denom), 0.0)
     s = s / jnp.max(model.tie_count[ties], axis=-1)
@@ -28,12 +37,15 @@ def project_ties(model: Model, x):
             .at[b].add(0.5 * col(b) * corr))
 
 
-def ground_contact(model: Model, x, x_start, friction):
+def ground_contact(model: Model, x, x_start, friction, height=0.0):
     """Push vertices out of the ground (z = 0) and apply positional Coulomb friction
     (Macklin et al. 2019): a contact's tangential motion within this substep is cancelled
     while it is below `mu_s * depth` (static), else reduced by `mu_k * depth` (kinetic);
-    the depth is the normal correction, so the friction impulse is `mu` times the normal one."""
-    z = x[:, 2]  # [V, P]
+    the depth is the normal correction, so the friction impulse is `mu` times the normal one.
+
+    `x` and `x_start` (this substep's start) are positions, or displacements from positions
+    `height` up (`[V, P]`, the heights where the frame began: the solver's `step`)."""
+    z = height + x[:, 2]  # [V, P]
     depth = jnp.maximum(-z, 0.0)
     contact = (depth > 0) & (model.inv_mass > 0)[:, None]
     dxt = x[:, :2] - x_start[:, :2]  # [V, 2, P]
@@ -43,4 +55,6 @@ def ground_contact(model: Model, x, x_start, friction):
     static = dist < mu_s * depth
     scale = jnp.where(static, 1.0, jnp.minimum(mu_k * depth / dist, 1.0))
     xy = x[:, :2] - jnp.where(contact, scale, 0.0)[:, None] * dxt
-    return jnp.concatenate([xy, jnp.maximum(z, 0.0)[:, None]], axis=1)
+    # a vertex out of the ground keeps its own displacement (not `z - height`, which rounds)
+    lifted = jnp.where(z < 0.0, -height, x[:, 2])
+    return jnp.concatenate([xy, lifted[:, None]], axis=1)

@@ -48,11 +48,15 @@ def row_order(num_rows: int, segments: int):
 class Parameters:
     """The per-frame material of every body (`[P]` leaves) and the rows' stiffness."""
 
-    def __init__(self, model: Model, factor, active=None):
+    def __init__(self, model: Model, factor, active=None, origin=None):
         cfg, mat = model.config, model.material
         # the rest shape the tets pull towards: the contractile muscles' (`active`) or the
         # passive one, with its products formed once a frame
         self.rest = constraints.rest_shape(model, active)
+        # with `origin` (the positions where the frame began), the pass moves displacements
+        # from them, and the tets' strain there is formed once (`constraints.tet_terms`)
+        self.start = None if origin is None else constraints.strain_edges(model, origin,
+                                                                          self.rest)
         self.mu, self.bulk = moduli(mat.stretching_stiffness * factor,
                                     mat.volume_stiffness * factor, cfg)  # [P]
         self.moduli = jnp.stack([self.mu, self.bulk], 0)  # [2, P]
@@ -66,7 +70,7 @@ def position_rows(model: Model, params: Parameters, h):
     """The position pass's row update: the tets' XPBD step towards their constraints."""
 
     def update(x, idx, valid):
-        t, c, g = constraints.tet_terms(model, x, idx, params.rest)
+        t, c, g = constraints.tet_terms(model, x, idx, params.rest, params.start)
         dlam = constraints.multiplier_step(model, t, g, c, params.stiffness(model, idx, h),
                                            valid)
         return t, constraints.displacement(model, t, g, dlam)
@@ -220,38 +224,46 @@ def step(model: Model, state: SimState) -> SimState:
     `config.substeps` substeps, each: predict (gravity and force muscles), project the tets,
     hold the hanging nodes, resolve the ground with friction, take the velocity from the
     displacement and (with a viscosity) decay the tets' strain rate.
-    Then, once a frame, damp each body's deformation velocity."""
+    Then, once a frame, damp each body's deformation velocity.
+
+    Within the frame the substeps move the vertices' displacements from where the frame
+    began, not their positions: a substep's change, `h^2 g` and less, is a few rounding units
+    of a float32 position half a metre up, and a resting body moved in positions jittered by
+    3 % of its sag at 96 substeps and 22 % at 192 (docs/physics.md). The positions are
+    rounded once a frame."""
     cfg = model.config
     h = cfg.dt / cfg.substeps
     t = state.step.astype(state.positions.dtype)
+    x0 = state.positions
     contract = model.muscles is not None and cfg.muscle_model == "contract"
     active = actuation.active_rest(model, t) if contract else None
-    params = Parameters(model, actuation.stiffness_factor(model, t), active)
+    params = Parameters(model, actuation.stiffness_factor(model, t), active, origin=x0)
     elastic = position_rows(model, params, h)
+    ties = contact.tie_offsets(model, x0)
 
     moving = (model.inv_mass > 0)[:, None, None]
-    accel = jnp.zeros_like(state.positions).at[:, 2].add(-cfg.gravity)
+    accel = jnp.zeros_like(x0).at[:, 2].add(-cfg.gravity)
     if model.muscles is not None and not contract:
-        accel = accel + actuation.muscle_accelerations(model, state.positions, t)
+        accel = accel + actuation.muscle_accelerations(model, x0, t)
     accel = accel * moving
     if cfg.viscosity > 0:
         viscous = damping.viscous_weights(model, h)  # the same in every substep
 
     def substep(_, carry):
-        x_start, v = carry
+        u_start, v = carry
         v = v + h * accel
-        predicted = x_start + h * v
-        x = project(model, predicted, elastic)
-        x = contact.project_ties(model, x)
+        predicted = u_start + h * v
+        u = project(model, predicted, elastic)
+        u = contact.project_ties(model, u, ties)
         if cfg.ground:
-            x = contact.ground_contact(model, x, x_start, model.material.friction)
-        # v = (x - x_start) / h, written so that float32 rounding of positions far from the
-        # origin does not leak into the velocities (a free fall at z = 10 m lost 1.4 %)
-        v = v + (x - predicted) / h
+            u = contact.ground_contact(model, u, u_start, model.material.friction, x0[:, 2])
+        v = v + (u - predicted) / h
         if cfg.viscosity > 0:
-            v = damping.strain_rate_decay(model, x, v, viscous)
-        return x, v
+            v = damping.strain_rate_decay(model, x0 + u, v, viscous)
+        return u, v
 
-    x, v = jax.lax.fori_loop(0, cfg.substeps, substep, (state.positions, state.velocities))
+    u, v = jax.lax.fori_loop(0, cfg.substeps, substep,
+                             (jnp.zeros_like(x0), state.velocities))
+    x = x0 + u
     v = damping.damp_deformation(model, x, v, model.material.damping * cfg.damping_rate, cfg.dt)
     return _check_failures(model, state, x, v)
