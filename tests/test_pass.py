@@ -49,12 +49,15 @@ def _scene(dtype, bodies=3):
     return model, x, config.dt / config.substeps
 
 
-def _one_colour(model, x, h, colour):
-    """The fast path's rows and displacements `[W, 4, 3, P]` for one colour of the table."""
-    params = solver.Parameters(model, jnp.ones(x.shape[-1], x.dtype))
+def _one_colour(model, x, h, colour, origin=None):
+    """The fast path's rows and displacements `[W, 4, 3, P]` for one colour of the table;
+    with `origin`, as `solver.step` runs it: on displacements `x - origin` from a frame that
+    began at `origin`."""
+    params = solver.Parameters(model, jnp.ones(x.shape[-1], x.dtype), origin=origin)
     row = model.mesh.tet_colours[colour]
     idx = jnp.maximum(row, 0)
-    t, d = solver.position_rows(model, params, h)(x, idx, (row >= 0) & model.mesh.tet_mask[idx])
+    a = x if origin is None else x - origin
+    t, d = solver.position_rows(model, params, h)(a, idx, (row >= 0) & model.mesh.tet_mask[idx])
     return row, params, t, d
 
 
@@ -73,11 +76,15 @@ def _reference_colour(model, params, x, h, row):
     return np.stack(out)
 
 
+@pytest.mark.parametrize("moved", ["positions", "displacements"])
 @pytest.mark.parametrize("colour", [0, 5])
-def test_the_fast_tet_step_is_the_textbook_xpbd_step_in_float64(colour):
+def test_the_fast_tet_step_is_the_textbook_xpbd_step_in_float64(colour, moved):
     with jax.enable_x64(True):
         model, x, h = _scene(jnp.float64)
-        row, params, _, d = _one_colour(model, x, h, colour)
+        # a frame that began elsewhere: 2 mm from these positions
+        origin = (x + 0.002 * jax.random.normal(jax.random.PRNGKey(1), x.shape, x.dtype)
+                  if moved == "displacements" else None)
+        row, params, _, d = _one_colour(model, x, h, colour, origin)
         ref = _reference_colour(model, params, x, h, row)
         scale = np.max(np.abs(ref))
         assert scale > 1e-4  # the precondition: the tets are loaded and the step moves them

@@ -1,5 +1,5 @@
 """Populations spread over devices (`softjax.sharding`): the same results on 1 and 2 devices
-(to float32 rounding: a member's arithmetic is the same, its batch's vectorisation is not).
+(to float32 precision: a member's arithmetic is the same, its batch's vectorisation is not).
 
 XLA's CPU backend can pretend to have several devices
 (`--xla_force_host_platform_device_count`), but only if told before JAX starts, so the
@@ -93,9 +93,10 @@ def test_rollouts_agree_on_one_and_two_devices(two_devices):
     assert one.shape == (5, 3)
     assert np.ptp(one[:, 0]) > 0  # the members really differ, so a mix-up would show
     # Each member's arithmetic is the same whichever device runs it, but XLA vectorises a
-    # batch of 5 and one of 3 differently (remainder lanes, fused multiply-adds): equal to
-    # a few float32 ulps after 60 steps, not bitwise.
-    np.testing.assert_allclose(one, two, rtol=1e-6, atol=1e-7)
+    # batch of 5 and one of 3 differently (remainder lanes, fused multiply-adds): not
+    # bitwise, but within what float32 keeps of this rollout, whose members lie up to
+    # 2.5e-6 m from float64 after 60 steps (measured; the layouts differ by up to 7.5e-7).
+    np.testing.assert_allclose(one, two, rtol=0, atol=2e-6)
     assert two_devices["failed_1"] == two_devices["failed_2"] == [False] * 5
 
 
