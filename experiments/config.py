@@ -194,7 +194,7 @@ class DevicesConf:
             device); whether it pays depends on the bodies each device gets (README, "Scale
             out": 2.2x a generation for the developmental quick run on 2 cores, no gain for
             gait-material's 12 caterpillars). Results agree with one device to float32
-            rounding, not bit for bit, so a run resumed with another value may evolve
+            precision, not bit for bit, so a run resumed with another value may evolve
             differently. None = one device. CPU backends only: with a GPU it raises.
     """
 

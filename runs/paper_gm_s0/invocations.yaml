@@ -7,3 +7,8 @@
   - seed=0
   - run_dir=runs/paper_gm_s0
   - checkpoint.every=1
+- time: '2026-12-24T21:29:38'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s0
