@@ -45,7 +45,8 @@ import numpy as np
 
 __all__ = ["QUICK_SUBSTEPS", "Rows", "SAG_BODIES", "SUBSTEPS", "VISCOSITIES", "agrees",
            "agrees_at_4x",
-           "cantilever_rows", "cost_rows", "f64", "height_loss", "main", "motion_rows", "pct",
+           "cantilever_rows", "cost_rows", "f64", "height_loss", "low_gait_robots", "main",
+           "motion_rows", "pct",
            "render", "robots", "rollout", "sag_rows", "uncoloured", "viscosity_rows"]
 
 jax.config.update("jax_enable_x64", True)
@@ -195,6 +196,22 @@ def cantilever_rows(substeps, store, frames=300):
 
 
 # ------------------------------------------------------------------ motion
+STIFF = physics.Material(1.0, 1.0, 0.8, 0.1)
+
+
+def low_gait_robots():
+    """The low caterpillar's robots at the gait setting (`robots`' first three)."""
+    body, gait = caterpillar("low"), physics.presets.GAIT
+    soft = physics.Material(0.3, 0.3, 0.8, 0.1)
+    return [
+        ("caterpillar, flank wave (README), GAIT", body, STIFF, flank_wave(body), None, 600,
+         gait),
+        ("caterpillar, belly wave, GAIT", body, STIFF, belly_wave(body), None, 600, gait),
+        ("soft caterpillar (0.3), flank wave, GAIT", body, soft, flank_wave(body), None, 600,
+         gait),
+    ]
+
+
 def robots():
     """The reference robots: `(name, mesh, material, muscles, cycle, steps, config)`.
 
@@ -205,18 +222,14 @@ def robots():
     what the test of a ventral wave checks; grown bodies under the stiffness cycle at the
     developmental default (`presets.GROWN`)."""
     body = caterpillar("low")
-    stiff, soft = physics.Material(1.0, 1.0, 0.8, 0.1), physics.Material(0.3, 0.3, 0.8, 0.1)
+    stiff = STIFF
     gait = physics.presets.GAIT
     # the force muscles as tests/test_physics.py's ventral-wave test runs them: 2 cm patches,
     # edges switched instantly, a faster wave (period 30, duty 1/2)
     force = dataclasses.replace(gait, muscle_model="force", smooth_wave=False, muscle_radius=0.02)
     fast_belly = belly_wave(body, period=30, duty=0.5)
     out = [
-        ("caterpillar, flank wave (README), GAIT", body, stiff, flank_wave(body), None, 600,
-         gait),
-        ("caterpillar, belly wave, GAIT", body, stiff, belly_wave(body), None, 600, gait),
-        ("soft caterpillar (0.3), flank wave, GAIT", body, soft, flank_wave(body), None, 600,
-         gait),
+        *low_gait_robots(),
         *[(f"caterpillar {res} ({int(mesh.num_tets)} tets), flank wave, GAIT", mesh, stiff,
            flank_wave(mesh), None, 600, gait)
           for res in ("medlow", "med", "high", "max") for mesh in [caterpillar(res)]],
@@ -278,10 +291,7 @@ def viscosity_rows(substeps, store):
     """The low caterpillar's robots at the gait setting again, with less viscosity than it
     has."""
     rows = []
-    low = int(caterpillar("low").num_tets)
-    for name, mesh, material, muscles, _cycle, steps, cfg in robots():
-        if muscles is None or cfg.muscle_model != "contract" or int(mesh.num_tets) != low:
-            continue
+    for name, mesh, material, muscles, _cycle, steps, cfg in low_gait_robots():
         for nu in VISCOSITIES:
             key = f"{name}, viscosity {nu}"
             needed = [f"{k}_{n}" for k in ("d", "failed") for n in substeps]
