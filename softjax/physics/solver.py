@@ -257,6 +257,7 @@ def step(model: Model, state: SimState) -> SimState:
         u = contact.project_ties(model, u, ties)
         if cfg.ground:
             u = contact.ground_contact(model, u, u_start, model.material.friction, x0[:, 2])
+        # v = (u - u_start) / h, as the change from the prediction's velocity
         v = v + (u - predicted) / h
         if cfg.viscosity > 0:
             v = damping.strain_rate_decay(model, x0 + u, v, viscous)
