@@ -1,0 +1,6 @@
+- scheme=gait_material
+- preset=paper
+- mesh=low
+- seed=1
+- run_dir=runs/paper_gm_s1
+- checkpoint.every=1

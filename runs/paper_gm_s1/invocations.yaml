@@ -1,0 +1,9 @@
+- time: '2026-12-24T22:42:20'
+  resume: false
+  overrides:
+  - scheme=gait_material
+  - preset=paper
+  - mesh=low
+  - seed=1
+  - run_dir=runs/paper_gm_s1
+  - checkpoint.every=1
