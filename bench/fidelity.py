@@ -222,7 +222,6 @@ def robots():
     what the test of a ventral wave checks; grown bodies under the stiffness cycle at the
     developmental default (`presets.GROWN`)."""
     body = caterpillar("low")
-    stiff = STIFF
     gait = physics.presets.GAIT
     # the force muscles as tests/test_physics.py's ventral-wave test runs them: 2 cm patches,
     # edges switched instantly, a faster wave (period 30, duty 1/2)
@@ -230,14 +229,14 @@ def robots():
     fast_belly = belly_wave(body, period=30, duty=0.5)
     out = [
         *low_gait_robots(),
-        *[(f"caterpillar {res} ({int(mesh.num_tets)} tets), flank wave, GAIT", mesh, stiff,
+        *[(f"caterpillar {res} ({int(mesh.num_tets)} tets), flank wave, GAIT", mesh, STIFF,
            flank_wave(mesh), None, 600, gait)
           for res in ("medlow", "med", "high", "max") for mesh in [caterpillar(res)]],
         ("caterpillar, belly wave of period 30, force 2 N, hard edges, no viscosity", body,
-         stiff, fast_belly, None, 600, dataclasses.replace(force, muscle_force=2.0,
+         STIFF, fast_belly, None, 600, dataclasses.replace(force, muscle_force=2.0,
                                                            viscosity=0.0)),
         ("caterpillar, belly wave of period 30, force 4 N, hard edges, viscosity 0.5", body,
-         stiff, fast_belly, None, 600, dataclasses.replace(force, muscle_force=4.0)),
+         STIFF, fast_belly, None, 600, dataclasses.replace(force, muscle_force=4.0)),
     ]
     cycle = physics.StiffnessCycle(200.0, 0.8)
     grown = [("Table 2, 8 iterations", TABLE2, 8, 256),
