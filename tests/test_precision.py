@@ -9,13 +9,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_muscles import random_gaits
 from test_physics import column, rest_sag
 
-from softjax import gait as gaitlib
 from softjax import physics
 from softjax.coevo import developmental
 from softjax.lsystem import TABLE2, grow
-from softjax.mesh import caterpillar, gait_material_muscles, place_on_ground, translate
+from softjax.mesh import caterpillar, place_on_ground, translate
 from softjax.mesh.shapes import box
 from softjax.physics import presets
 
@@ -52,12 +52,10 @@ def _block(dtype):
 def _caterpillars(dtype):
     """Final positions of three random gaits on the low caterpillar at `presets.GAIT`."""
     body = caterpillar("low")
-    pairs = gait_material_muscles(body)
-    lower, upper = gaitlib.bounds(len(pairs))
-    with jax.enable_x64(False):
-        gaits = np.asarray(gaitlib.uniform(jax.random.key(3), 3, lower, upper))
-    muscles = gaitlib.to_muscles(jnp.broadcast_to(pairs, (3,) + pairs.shape),
-                                 jnp.asarray(gaits, dtype))
+    with jax.enable_x64(False):  # the same draw in both precisions
+        muscles = random_gaits(body, 3, seed=3)
+    muscles = jax.tree.map(
+        lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, muscles)
     body = as_dtype(body, dtype)
     return np.asarray(jax.jit(jax.vmap(lambda m: physics.simulate(
         body, physics.Material.best_guess(), 240, muscles=m, config=presets.GAIT).positions))(
