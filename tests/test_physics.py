@@ -558,13 +558,19 @@ def test_uncoloured_bodies_resolve_their_solver_as_one_body_does():
     # the union's jit colouring leaves its last colours empty for every body: the union skips
     # them (`solver.gauss_seidel`), one body alone under vmap cannot; the same numbers, and
     # the same derivative through the skipped passes
-    table = np.asarray(jax.vmap(physics.model.colour)(meshes).tet_colours)
+    coloured = jax.vmap(physics.model.colour)(meshes)
+    table = np.asarray(coloured.tet_colours)
     assert not np.any(table[:, -1] >= 0) and np.any(table[:, 0] >= 0)
-    # (float64: the two paths agree to 1e-7 of the derivative there; float32's rounding is
-    # checked against float64 in tests/test_precision.py and test_gradient.py)
+    for b in range(table.shape[0]):  # complete: every real tet in one colour
+        rows = np.sort(table[b][table[b] >= 0])
+        np.testing.assert_array_equal(rows, np.flatnonzero(np.asarray(meshes.tet_mask[b])))
+    # The derivative in float64 (the two paths agree to 1e-7 of it there; float32's rounding
+    # is checked against float64 in tests/test_precision.py and test_gradient.py), on the
+    # bodies coloured as above once, outside the gradients (an integer colouring has no
+    # derivative; inside, each gradient's program compiles it again, some 10 s each)
     lift = lambda run: lambda s: jnp.sum(run(physics.Material(s, s, 0.6, 0.5)).centroid[:, -1, 2])
     with jax.enable_x64(True):
-        m64 = dataclasses.replace(meshes, vertices=meshes.vertices.astype(jnp.float64))
+        m64 = dataclasses.replace(coloured, vertices=coloured.vertices.astype(jnp.float64))
         grad_fast = jax.jit(jax.grad(lift(lambda m: physics.simulate_bodies(m64, m, 8))))(0.9)
         grad_plain = jax.jit(jax.grad(lift(lambda m: jax.vmap(
             lambda b: physics.simulate(b, m, 8))(m64))))(0.9)

@@ -12,3 +12,8 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s0
+- time: '2026-12-25T00:28:20'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s0

@@ -7,3 +7,8 @@
   - seed=1
   - run_dir=runs/paper_gm_s1
   - checkpoint.every=1
+- time: '2026-12-25T01:17:22'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1
