@@ -195,7 +195,7 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     if job.export and job.app.render.enabled and not interrupted and rows:
         exported = export_best(job, state, best, best_dir)
         files += [f"best/{f}" for f in exported.pop("files")]
-    if rows and not interrupted:
+    if rows and not interrupted and "locomotion" not in exported:
         exported.update(best_locomotion(job, best))
     last_best = rows[-1].get("best") if rows else None
     run_best, found_in = _run_best(rows)
