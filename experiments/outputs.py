@@ -20,20 +20,15 @@ import math
 import os
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
+from softjax import physics
+from softjax.coevo import SCHEMES
 
-from softjax import physics  # noqa: E402
-from softjax.coevo import SCHEMES  # noqa: E402
-
-__all__ = ["BestLog", "EXTRA_PLOTS", "MetricsLog", "WALL_CLOCK_FIELDS", "append_row", "fmt_fitness",
-           "genome_text",
-           "length_unit", "metrics_row", "plot_curves", "plot_fitness", "plot_materials",
-           "read_rows", "seed_rows", "write_json", "write_text"]
+__all__ = ["BestLog", "EXTRA_PLOTS", "MetricsLog", "WALL_CLOCK_FIELDS", "append_row",
+           "fmt_fitness", "genome_text", "length_unit", "metrics_row", "plot_curves",
+           "plot_fitness", "plot_materials", "pyplot", "read_rows", "seed_rows", "write_json",
+           "write_text"]
 
 # Columns that hold wall-clock time: they differ between two runs of the same seed.
 WALL_CLOCK_FIELDS = ("wall_seconds", "elapsed_seconds", "evals_per_second")
@@ -292,9 +287,26 @@ def length_unit(values) -> tuple[float, str]:
     return 1.0, "m"
 
 
+def pyplot():
+    """matplotlib's `pyplot` on the Agg backend (headless), imported at the first plot: the
+    app's start-up (and a `--help`) does not pay matplotlib's import."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _integer_ticks(ax) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
 def _generation_axis(ax) -> None:
     ax.set_xlabel("generation")
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    _integer_ticks(ax)
 
 
 def _column(rows, key):
@@ -318,6 +330,7 @@ def plot_fitness(entry, rows, path, title: str | None = None) -> None:
     entry = SCHEMES[entry] if isinstance(entry, str) else entry
     plots = entry.plots
     g = _column(rows, "generation")
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8.5, 4), dpi=110)
     colours = ("tab:blue", "tab:orange", "tab:green")
     curves = [(prefix, _column(rows, f"{prefix}best"), _column(rows, f"{prefix}mean"))
@@ -364,6 +377,7 @@ def plot_fitness(entry, rows, path, title: str | None = None) -> None:
 def plot_materials(rows, path) -> None:
     """Material values of the best material per generation, over the fitness (Fig. 10)."""
     g = _column(rows, "generation")
+    plt = pyplot()
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), dpi=110, sharex=True,
                                       gridspec_kw={"height_ratios": [3, 2]})
     for field in physics.MATERIAL_BOUNDS:
@@ -390,6 +404,7 @@ def plot_curves(curves: dict, path, title: str, xlabel="generation", ylabel="bes
                 marks=None) -> None:
     """Several labelled `(x, y)` curves on one axis (reproductions). A `ylabel` ending in
     "(m)" is a length: it is shown in m, cm or mm (`length_unit`)."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     scale = 1.0
     if ylabel.endswith("(m)"):
@@ -402,7 +417,7 @@ def plot_curves(curves: dict, path, title: str, xlabel="generation", ylabel="bes
         ax.axvline(x, color=colour, lw=1, label="iteration limit" if i == 0 else None)
     ax.set_xlabel(xlabel)
     if xlabel in ("generation", "growth iterations"):
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        _integer_ticks(ax)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)

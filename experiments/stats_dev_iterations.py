@@ -69,7 +69,7 @@ def dev_iterations_report(data: dict) -> str:
 
 
 def plot_dev_iterations(data: dict, path) -> None:
-    import matplotlib.pyplot as plt
+    plt = outputs.pyplot()
 
     counts = data["counts"]
     fig, ax = plt.subplots(figsize=(5, 3.4))

@@ -83,8 +83,9 @@ def dev_trajectory_report(data: dict) -> str:
 
 
 def plot_dev_trajectory(data: dict, path) -> None:
-    import matplotlib.pyplot as plt
+    from experiments import outputs
 
+    plt = outputs.pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     for seed, r in zip(data["seeds"], data["runs"], strict=True):
         past = np.array(r["iterations"]) - r["iteration_limit"]

@@ -162,7 +162,7 @@ def resolution_scaling_report(data: dict, title: str = "") -> str:
 
 
 def plot_resolution_scaling(data: dict, path) -> None:
-    import matplotlib.pyplot as plt
+    plt = outputs.pyplot()
 
     cells = data["cells"]
     fig, ax = plt.subplots(figsize=(7, 3.6))

@@ -133,7 +133,7 @@ def _locomotion_text(loco: dict | None) -> str:
 
 def plot_run_motion(data: dict, path) -> None:
     """The last best's distance from its start over time, and the body's without muscles."""
-    import matplotlib.pyplot as plt
+    plt = outputs.pyplot()
 
     t = data["motion"]
     seconds = np.arange(len(t["distance"])) * t["dt"]

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import os
 import xml.etree.ElementTree as ElementTree
+from typing import TYPE_CHECKING
 
-import meshio
 import numpy as np
-import trimesh
 
 from softjax.mesh.shapes import _clean, _voxelise
 from softjax.mesh.tetmesh import TetMesh, exposed_faces
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = ["STL_UNITS", "from_surface", "save_pvd", "save_stl", "save_vtu", "stl_unit", "surface"]
 
@@ -210,6 +212,8 @@ def surface(mesh: TetMesh, positions=None) -> trimesh.Trimesh:
     Returns:
         A `trimesh.Trimesh` (not processed, so vertex order follows the mesh).
     """
+    import trimesh
+
     rest, tets, ties = _real(mesh)
     pos = _positions(mesh, positions)
     faces = _exposed_triangles(mesh)
@@ -239,6 +243,8 @@ def save_stl(mesh: TetMesh, path, positions=None, unit: str = "mm") -> None:
     Raises:
         ValueError: an unknown unit, or the surface is not watertight (it would not print).
     """
+    import trimesh
+
     if unit not in STL_UNITS:
         raise ValueError(f"unit must be one of {tuple(STL_UNITS)}, got {unit!r}")
     surf = surface(mesh, positions)
@@ -290,6 +296,8 @@ def save_vtu(mesh: TetMesh, path, positions=None, point_data=None) -> None:
     Raises:
         ValueError: positions or point data of the wrong length.
     """
+    import meshio
+
     points, tets, vmask = _compact(mesh, positions)
     data = {}
     for name, values in (point_data or {}).items():
@@ -369,6 +377,8 @@ def from_surface(surface, pitch: float, tets_per_cube: int = 5) -> TetMesh:
         ValueError: a file that is not one triangle mesh; a surface that is not closed
             (not watertight) or not winding-consistent; a bad pitch; no cube centre inside.
     """
+    import trimesh
+
     if isinstance(surface, str | os.PathLike):
         loaded = trimesh.load(os.fspath(surface), force="mesh")
         if not isinstance(loaded, trimesh.Trimesh):

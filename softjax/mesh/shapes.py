@@ -14,7 +14,6 @@ Host-side NumPy only; nothing here is jitted.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from softjax.mesh.tetmesh import TetMesh
 
@@ -219,6 +218,8 @@ def _clean(occupancy, planes, pitch):
 
 def _largest_component(occupancy: np.ndarray) -> np.ndarray:
     """The largest face-connected group of filled cubes."""
+    from scipy import ndimage  # imported here: `import softjax` does not pay for scipy
+
     labels, count = ndimage.label(occupancy)  # default structure: face neighbours
     if count <= 1:
         return occupancy
