@@ -273,12 +273,14 @@ def test_a_checkpointed_refinement_of_a_batch_is_the_plain_one():
     plain, ckpt = refine(None), refine(8)
     d_plain, d_ckpt = np.asarray(plain[2]["distance"]), np.asarray(ckpt[2]["distance"])
     assert np.all(d_plain > 5e-5)  # the muscles move the blocks (0.1-0.4 mm)
-    np.testing.assert_allclose(d_ckpt, d_plain, rtol=1e-3, atol=1e-6)
+    # the checkpointed program is another compilation of the same arithmetic: float32
+    # rounding apart (measured 3.5e-5 of the distance, 8.5e-6 of the gradient's norm, 4e-6
+    # of the parameters after one Adam step)
+    np.testing.assert_allclose(d_ckpt, d_plain, rtol=2e-4, atol=1e-7)
     assert np.all(np.asarray(plain[2]["grad_norm"]) > 0)
-    # float32 derivatives carry rounding noise (docs/physics.md): the norms agree to 1 %
-    np.testing.assert_allclose(ckpt[2]["grad_norm"], plain[2]["grad_norm"], rtol=1e-2)
-    np.testing.assert_allclose(ckpt[0], plain[0], rtol=1e-3)  # after one Adam step
-    np.testing.assert_allclose(ckpt[1], plain[1], rtol=1e-3)
+    np.testing.assert_allclose(ckpt[2]["grad_norm"], plain[2]["grad_norm"], rtol=1e-4)
+    np.testing.assert_allclose(ckpt[0], plain[0], rtol=1e-4)  # after one Adam step
+    np.testing.assert_allclose(ckpt[1], plain[1], rtol=1e-4)
 
 
 # ------------------------------------------------------------------ the optimiser

@@ -277,6 +277,17 @@ def test_package_is_discoverable():
     assert proc.returncode == 0, proc.stderr
 
 
+def test_the_app_starts_without_the_plotting_and_mesh_file_libraries():
+    # matplotlib, trimesh (with networkx and scipy), meshio: a second or more of every
+    # start-up (a `--help`, each sweep job, each test's subprocess), imported where used
+    code = ("import sys, experiments.main; print(sorted(m for m in ('matplotlib', 'meshio', "
+            "'networkx', 'scipy', 'trimesh') if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
 def test_help_lists_the_user_facing_choices_not_internal_groups():
     proc = subprocess.run([sys.executable, "-m", "experiments.main", "--help"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
