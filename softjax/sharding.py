@@ -32,7 +32,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from softjax.physics.rollout import pad_with_first, padded_size
 
 __all__ = ["AXIS", "use_devices", "population_devices", "population_mesh", "map_population",
-           "shard_population", "initialize_distributed"]
+           "replicate", "shard_population", "initialize_distributed"]
 
 AXIS = "population"
 
@@ -114,6 +114,18 @@ def map_population(fn, *args):
     # they are whole on every host of a multi-host run (selection, metrics, checkpoints).
     replicated = NamedSharding(population_mesh(), PartitionSpec())
     return jax.lax.with_sharding_constraint(out, replicated)
+
+
+def replicate(tree):
+    """`tree`'s arrays placed whole on every one of `population_devices()` (unchanged on one
+    device): the layout a generation's state comes back in when its population is spread
+    over several, so that the first generation is compiled for the same input layout as the
+    later ones (an initial or restored state otherwise lies on one device, and the second
+    generation compiled again)."""
+    if len(population_devices()) == 1:
+        return tree
+    replicated = NamedSharding(population_mesh(), PartitionSpec())
+    return jax.tree.map(lambda x: jax.device_put(x, replicated), tree)
 
 
 def shard_population(tree):

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = textwrap.dedent("""
     import json, sys, tempfile
     import jax, jax.numpy as jnp, numpy as np
-    from softjax import mesh as meshlib, physics, sharding
+    from softjax import compiler, mesh as meshlib, physics, sharding
     from softjax import gait as gaitlib
     from softjax.coevo import SCHEMES, schemes
     from experiments.checkpoint import Checkpointer
@@ -54,6 +54,10 @@ SCRIPT = textwrap.dedent("""
         state = entry.init(jax.random.key(3), config)
         state, metrics = entry.run_generation(state, config)
         out[f"fitness_{n}"] = np.asarray(metrics["fitness"]).tolist()
+        # the next generation takes the state in the layout the first returned it
+        with compiler.count_compiles() as compiled:
+            jax.block_until_ready(entry.run_generation(state, config))
+        out[f"recompiles_{n}"] = compiled.count
 
     # A state sharded over both devices saves and restores with its sharding.
     sharding.use_devices(2)
@@ -104,6 +108,12 @@ def test_a_generation_agrees_on_one_and_two_devices(two_devices):
     one, two = np.array(two_devices["fitness_1"]), np.array(two_devices["fitness_2"])
     assert one.shape == (5,) and np.all(np.isfinite(one))
     np.testing.assert_allclose(one, two, rtol=1e-5, atol=1e-7)
+
+
+def test_the_second_generation_compiles_nothing_on_one_or_two_devices(two_devices):
+    # On two devices a generation returns its state replicated over both; an initial state
+    # on one device made the second generation compile again (`sharding.replicate`).
+    assert two_devices["recompiles_1"] == two_devices["recompiles_2"] == 0
 
 
 def test_sharded_state_checkpoint_round_trips(two_devices):

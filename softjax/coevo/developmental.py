@@ -365,7 +365,7 @@ def make_generation(config: Config):
     `stage_fitness` `f32[P, S]` along the trajectory, `evaluations` so far.
     """
     static, params = schemes.static_part(config), schemes.dynamic_part(config)
-    return lambda state: _compiled(state, params, cfg=static)
+    return lambda state: _compiled(sharding.replicate(state), params, cfg=static)
 
 
 def run_generation(state: State, config: Config):

@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from softjax import compiler, gradient, physics
+from softjax import compiler, gradient, physics, sharding
 from softjax import gait as gaitlib
 from softjax import mesh as meshlib
 from softjax.coevo import fitness as fitnesslib
@@ -408,7 +408,8 @@ def make_generation(config: Config):
     def generation(state):
         state = switch_resolution(state, config)
         mesh = body(stages[int(state.stage)], config.shape)
-        state, metrics = _compiled(state, mesh, params, swap_every, cfg=key)
+        state, metrics = _compiled(sharding.replicate(state), mesh, params, swap_every,
+                                   cfg=key)
         if config.refine == "none":
             return state, metrics
         if refine_due(int(state.generation), config):

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from softjax import compiler, physics
+from softjax import compiler, physics, sharding
 from softjax import gait as gaitlib
 from softjax import mesh as meshlib
 from softjax.coevo import fitness as fitnesslib
@@ -283,7 +283,7 @@ def make_generation(config: Config):
     """
     b = body(config.resolution)
     static, params = schemes.static_part(config), schemes.dynamic_part(config)
-    return lambda state: _compiled(state, b, params, cfg=static)
+    return lambda state: _compiled(sharding.replicate(state), b, params, cfg=static)
 
 
 def run_generation(state: State, config: Config):
