@@ -41,6 +41,7 @@ def run(resolution: str, steps: int, generations: int, seed: int = 0,
     import jax
 
     from softjax import mesh as meshlib
+    from softjax import sharding
     from softjax.coevo import gait_material
 
     sim = gait_material.SIM if substeps is None else dataclasses.replace(gait_material.SIM,
@@ -61,14 +62,16 @@ def run(resolution: str, steps: int, generations: int, seed: int = 0,
             "steps": steps, "substeps": sim.substeps, "generations": generations,
             "first_s": walls[0], "generation_s": per_generation,
             "spread": (min(walls[1:]), max(walls[1:])), "hours": hours,
-            "best": float(metrics["best"]), "load": os.getloadavg()[0]}
+            "best": float(metrics["best"]), "load": os.getloadavg()[0],
+            "devices": len(sharding.population_devices()),
+            "cores": len(os.sched_getaffinity(0))}
 
 
 def table(rows) -> str:
-    lines = ["| mesh | tets | substeps | steps measured | generations run | first generation s "
-             "(compile included) | generation s (median of the rest) "
+    lines = ["| mesh | tets | substeps | devices (cores) | steps measured | generations run "
+             "| first generation s (compile included) | generation s (median of the rest) "
              "| 100 generations at 8000 steps | paper (Table 1) | speed-up |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         paper = PAPER_HOURS.get(r["resolution"])
         ratio = f"{paper[0] / r['hours']:.0f}-{paper[1] / r['hours']:.0f}x" if paper else "-"
@@ -76,7 +79,8 @@ def table(rows) -> str:
         lo, hi = r["spread"]
         scaled = "" if r["steps"] == PAPER_STEPS else f" (x {PAPER_STEPS // r['steps']} steps)"
         lines.append(
-            f"| {r['resolution']} | {r['tets']} | {r['substeps']} | {r['steps']} "
+            f"| {r['resolution']} | {r['tets']} | {r['substeps']} "
+            f"| {r.get('devices', 1)} ({r.get('cores', '-')}) | {r['steps']} "
             f"| {r['generations']} "
             f"| {r['first_s']:.1f} | {r['generation_s']:.2f} ({lo:.2f}-{hi:.2f}) "
             f"| {r['hours'] * 60:.1f} min{scaled} | {paper} | {ratio} |")
@@ -91,17 +95,28 @@ def main(argv=None) -> None:
     parser.add_argument("--substeps", type=int, nargs="+",
                         help="run every case at each of these substep counts (default: "
                              "gait_material.SIM's)")
+    parser.add_argument("--cpu-devices", type=int, nargs="+",
+                        help="run every case with the CPU split into each of these numbers "
+                             "of XLA devices (`devices.cpu_devices`; each count in a fresh "
+                             "process), the population spread over them")
+    parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--output", default="BENCHMARKS.md")
     args = parser.parse_args(argv)
+    if args.worker is not None:
+        _worker(args)
+        return
     from softjax.coevo import gait_material
 
     load0 = os.getloadavg()
     rows = []
-    for case in args.cases:
-        resolution, steps = case.split(":")
-        for n in args.substeps or [None]:
-            rows.append(run(resolution, int(steps), args.generations, substeps=n))
-            print(table(rows).splitlines()[-1], flush=True)
+    if args.cpu_devices:
+        rows = [row for n in args.cpu_devices for row in _in_process(n, argv)]
+    else:
+        for case in args.cases:
+            resolution, steps = case.split(":")
+            for n in args.substeps or [None]:
+                rows.append(run(resolution, int(steps), args.generations, substeps=n))
+                print(table(rows).splitlines()[-1], flush=True)
     load1 = os.getloadavg()
     check = ""
     low = {r["steps"]: r for r in rows if r["resolution"] == "low"
@@ -113,9 +128,12 @@ def main(argv=None) -> None:
                  f"{ratio:.2f}x one at {short} ({PAPER_STEPS / short:.0f}x the steps).")
     body = (
         measured(f"python -m bench.paper_walltime --cases {' '.join(args.cases)} "
-                 f"--generations {args.generations}", load0, load1)
+                 f"--generations {args.generations}"
+                 + (f" --cpu-devices {' '.join(map(str, args.cpu_devices))}"
+                    if args.cpu_devices else ""), load0, load1)
         + f" The process ran on {len(os.sched_getaffinity(0))} of the machine's "
-        f"{os.cpu_count()} cores. The paper's Gait-Material setting: population 40, "
+        f"{os.cpu_count()} cores (devices: the XLA CPU devices the population was spread "
+        "over). The paper's Gait-Material setting: population 40, "
         "2 x 40 rollouts a generation "
         f"(gaits and materials), gait-material's default `SimConfig` "
         f"({gait_material.SIM.substeps} substeps a frame of 1/60 s unless the row says "
@@ -125,6 +143,41 @@ def main(argv=None) -> None:
     )
     write_section(args.output, "Paper Gait-Material wall time", body)
     print(f"wrote {args.output}")
+
+
+def _worker(args) -> None:
+    """`--worker N`: the CPU split into N devices before JAX starts, the population spread
+    over them; each case's row printed as JSON."""
+    import json
+
+    import jax
+
+    from softjax import sharding
+
+    jax.config.update("jax_num_cpu_devices", args.worker)
+    sharding.use_devices(args.worker)
+    for case in args.cases:
+        resolution, steps = case.split(":")
+        for n in args.substeps or [None]:
+            print("ROW " + json.dumps(run(resolution, int(steps), args.generations,
+                                          substeps=n)), flush=True)
+
+
+def _in_process(devices: int, argv) -> list[dict]:
+    """The rows of `--worker devices` run in a fresh process (the device split must come
+    before JAX starts its backend)."""
+    import json
+    import subprocess
+    import sys
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    proc = subprocess.run([sys.executable, "-m", "bench.paper_walltime", *argv, "--worker",
+                           str(devices)], capture_output=True, text=True, check=True)
+    rows = [json.loads(line[4:]) for line in proc.stdout.splitlines() if line.startswith("ROW ")]
+    for r in rows:
+        r["spread"] = tuple(r["spread"])
+        print(table([r]).splitlines()[-1], flush=True)
+    return rows
 
 
 if __name__ == "__main__":
