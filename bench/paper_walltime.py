@@ -14,6 +14,10 @@ the low mesh is measured at both horizons in one run to check it).
 
     python -m bench.paper_walltime                         # low at 8000 and 800 steps, med at 800
     python -m bench.paper_walltime --cases low:8000 med:8000 --generations 5
+    python -m bench.paper_walltime --cases low:2000 --generations 3 --cpu-devices 1 2
+
+`--cpu-devices` runs the cases with the CPU split into that many XLA devices (the
+population spread over them, `softjax.sharding`), each count in a fresh process.
 """
 
 from __future__ import annotations
