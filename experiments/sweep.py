@@ -59,11 +59,9 @@ def summarise(sweep_dir) -> list[dict]:
 
 
 def _plot(rows, path: Path) -> None:
-    import matplotlib
+    from experiments.outputs import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(max(4.0, 0.6 * len(rows) + 2), 3.2))
     values = [100 * (r["best_fitness"] or 0.0) for r in rows]
     labels = [r["overrides"] or str(r["job"]) for r in rows]

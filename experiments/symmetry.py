@@ -161,11 +161,7 @@ def report(rows: list[dict], random: np.ndarray, hand: float, opposed=None,
 
 
 def plot(rows, random, path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = outputs.pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.hist(random, bins=40, color="0.75", density=True, label="random layouts")
     for i, r in enumerate(rows):
