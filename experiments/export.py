@@ -2,8 +2,8 @@
 and a strip, the viewer pages (`render.write_viewers`) and, if asked, a ParaView series.
 
 `export_best` does it at the end of a run (`experiments.runner.finish`), and returns what
-it measured for the summary (the replayed fitness, the rollout's frames and displacement,
-and for a robot with muscles how it moves, `locomotion`);
+it measured for the summary (the replayed fitness, the rollout's frames and displacement)
+and the rollout's centroid path;
 `warm_export` compiles the same rollout in a thread while the generations run, so that the
 export finds it compiled.
 """
@@ -76,23 +76,17 @@ def export_best(job: Job, state, best: dict, folder: Path) -> dict:
         written = render.save_paraview(robot.mesh, rollout.frames, times, folder / "paraview")
         files += [f"paraview/{p.name}" for p in written]
     moved = rollout.centroid[-1, :2] - rollout.centroid[0, :2]
-    motion = {}
-    if robot.muscles is not None and steps >= robot.steps:
-        # how the best moves over its horizon, from this rollout (the centroid is recorded
-        # every step): the summary's `locomotion` without a second compilation and rollout
-        from softjax.coevo import fitness
-
-        motion["locomotion"] = fitness.locomotion(rollout.centroid[: robot.steps + 1],
-                                                    robot.sim.dt)
     log.info("exported the best individual to %s in %.1f s (its rollout of %d steps: %.1f s, "
              "compilation included)", folder, time.perf_counter() - began, steps,
              simulated - began)
     return {
         "files": files,
         **viewers,  # "viewer": the pages' paths, sizes and frames
-        **motion,
         "replayed_fitness": replayed,
         "render": {"steps": steps, "record_every": record_every, "frames": len(frame_steps),
                    "failed": bool(rollout.failed),
                    "horizontal_displacement_m": float(np.hypot(*moved))},
+        # the rollout's centroid every step, for the summary's `locomotion`
+        # (`runner.best_locomotion`) without a second rollout; not a summary field
+        "centroid": rollout.centroid,
     }

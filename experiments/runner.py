@@ -191,12 +191,13 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     outputs.write_json(best_dir / "best.json", best)
     (best_dir / "genome.txt").write_text(outputs.genome_text(best))
     files += ["best/best.json", "best/genome.txt"]
-    exported = {}
+    exported, centroid = {}, None
     if job.export and job.app.render.enabled and not interrupted and rows:
         exported = export_best(job, state, best, best_dir)
         files += [f"best/{f}" for f in exported.pop("files")]
-    if rows and not interrupted and "locomotion" not in exported:
-        exported.update(best_locomotion(job, best))
+        centroid = exported.pop("centroid")
+    if rows and not interrupted:
+        exported.update(best_locomotion(job, best, centroid))
     last_best = rows[-1].get("best") if rows else None
     run_best, found_in = _run_best(rows)
     summary = {
@@ -224,18 +225,21 @@ def finish(job: Job, state, rows, total: int, interrupted, session_seconds: floa
     return summary
 
 
-def best_locomotion(job: Job, best: dict) -> dict:
+def best_locomotion(job: Job, best: dict, centroid=None) -> dict:
     """`{"locomotion": ...}` of a robot with muscles: how the last best moves over its horizon
     (`fitness.locomotion`: distance, second half, steady speed, gait or transient); empty
-    for a robot without muscles."""
+    for a robot without muscles. `centroid`: the best's centroid path from a rollout already
+    made (the export's, recorded every step); simulated here when None or shorter than the
+    horizon."""
     from experiments import robots
     from softjax.coevo import fitness
 
     robot = job.entry.robot(best, job.config)
     if robot.muscles is None:
         return {}
-    out, _ = robots.rollout(robot)
-    return {"locomotion": fitness.locomotion(out.centroid, robot.sim.dt)}
+    if centroid is None or len(centroid) < robot.steps + 1:
+        centroid = robots.rollout(robot)[0].centroid
+    return {"locomotion": fitness.locomotion(centroid[: robot.steps + 1], robot.sim.dt)}
 
 
 def _status(interrupted: str | None) -> str:
