@@ -114,13 +114,11 @@ def main(argv=None) -> None:
     load0 = os.getloadavg()
     rows = []
     if args.cpu_devices:
-        rows = [row for n in args.cpu_devices for row in _in_process(n, argv)]
+        rows = [row for n in args.cpu_devices for row in _in_fresh_process(n, argv)]
     else:
-        for case in args.cases:
-            resolution, steps = case.split(":")
-            for n in args.substeps or [None]:
-                rows.append(run(resolution, int(steps), args.generations, substeps=n))
-                print(table(rows).splitlines()[-1], flush=True)
+        for row in _case_rows(args):
+            rows.append(row)
+            print(table(rows).splitlines()[-1], flush=True)
     load1 = os.getloadavg()
     check = ""
     low = {r["steps"]: r for r in rows if r["resolution"] == "low"
@@ -149,6 +147,14 @@ def main(argv=None) -> None:
     print(f"wrote {args.output}")
 
 
+def _case_rows(args):
+    """`run`'s row for every case and substep count of `args`, in turn."""
+    for case in args.cases:
+        resolution, steps = case.split(":")
+        for n in args.substeps or [None]:
+            yield run(resolution, int(steps), args.generations, substeps=n)
+
+
 def _worker(args) -> None:
     """`--worker N`: the CPU split into N devices before JAX starts, the population spread
     over them; each case's row printed as JSON."""
@@ -160,14 +166,11 @@ def _worker(args) -> None:
 
     jax.config.update("jax_num_cpu_devices", args.worker)
     sharding.use_devices(args.worker)
-    for case in args.cases:
-        resolution, steps = case.split(":")
-        for n in args.substeps or [None]:
-            print("ROW " + json.dumps(run(resolution, int(steps), args.generations,
-                                          substeps=n)), flush=True)
+    for row in _case_rows(args):
+        print("ROW " + json.dumps(row), flush=True)
 
 
-def _in_process(devices: int, argv) -> list[dict]:
+def _in_fresh_process(devices: int, argv) -> list[dict]:
     """The rows of `--worker devices` run in a fresh process (the device split must come
     before JAX starts its backend)."""
     import json
