@@ -18,13 +18,17 @@ log = logging.getLogger("experiments")
 
 
 def setup_jax(cache: str | None) -> None:
-    """Point JAX's persistent compilation cache at `cache` (None: leave it off)."""
+    """Point JAX's persistent compilation cache at `cache` (None: leave it off), for every
+    program: a run compiles dozens that take under JAX's default second each (the GAs' ask
+    and tell, the metrics, the export), and a second run of the same shapes would compile
+    them all again (docs/app.md, `compile_cache`)."""
     import jax
 
     if cache:
         path = os.path.abspath(os.path.expanduser(cache))
         os.makedirs(path, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     for name in ("absl", "orbax", "jax._src.xla_bridge"):
         logging.getLogger(name).setLevel(logging.WARNING)
 
