@@ -377,6 +377,7 @@ ADDED_FIELDS = {
     "sim.muscle_model": "force",  # force muscles before the contractile model
     "sim.contraction": 0.3,  # read by the contractile model only
     "sim.contraction_radius": 0.05,
+    "swap_rule": "paper",  # gait_material: both references exchanged at a swap before it
 }
 
 

@@ -120,6 +120,48 @@ def test_configs_reject_bad_values():
         assert schemes.static_part(changed) == schemes.static_part(config)
 
 
+def test_a_swap_takes_both_bests_or_keeps_the_furthest_pair():
+    # At a swap the paper's rule takes both populations' bests as the references; the
+    # best-pair rule takes only the better one's, keeping the reference it was scored with,
+    # so the references are the furthest robot scored. Between swaps nothing changes.
+    config = gait_material.Config(population=4, generations=4, swap_every=2, steps=10)
+    start = gait_material.init(jax.random.key(0), config)
+    ref_gait, ref_material = np.asarray(start.ref_gait), np.asarray(start.ref_material)
+    best_gait, best_material = ref_gait * 0.5, ref_material * 0.5  # apart from the references
+
+    def refs(generation, gait_fitness, material_fitness, rule):
+        state = dataclasses.replace(
+            start, generation=jnp.int32(generation),
+            gait=start.gait._replace(best=jnp.asarray(best_gait),
+                                     best_fitness=jnp.float32(gait_fitness)),
+            material=start.material._replace(best=jnp.asarray(best_material),
+                                             best_fitness=jnp.float32(material_fitness)))
+        swapped, gait, material = gait_material.references(state, jnp.int32(2), rule)
+        return bool(swapped), np.asarray(gait), np.asarray(material)
+
+    def same(got, gait, material):
+        np.testing.assert_array_equal(got[1], gait)
+        np.testing.assert_array_equal(got[2], material)
+
+    for rule in gait_material.SWAP_RULES:
+        for generation in (0, 1, 3):  # no swap: the references stay
+            got = refs(generation, 1.0, 2.0, rule)
+            assert not got[0]
+            same(got, ref_gait, ref_material)
+    # generation 2 swaps; the materials' best (2.0 m, with the reference gait) is the furthest
+    got = refs(2, 1.0, 2.0, "paper")
+    assert got[0]
+    same(got, best_gait, best_material)
+    same(refs(2, 1.0, 2.0, "best_pair"), ref_gait, best_material)
+    # the gaits' best is the furthest: it joins the reference material it was scored with
+    same(refs(2, 2.0, 1.0, "best_pair"), best_gait, ref_material)
+    same(refs(2, 2.0, 1.0, "paper"), best_gait, best_material)
+    with pytest.raises(ValueError, match="swap_rule"):
+        gait_material.Config(swap_rule="both")
+    with pytest.raises(ValueError, match="swap_rule"):
+        gait_material.references(start, jnp.int32(2), "both")
+
+
 def test_paper_defaults():
     gm, gmat, dev = gait_muscle.Config(), gait_material.Config(), developmental.Config()
     assert (gm.switch_every, gm.generations_each, gm.steps) == (200, 2000, 8000)

@@ -33,6 +33,15 @@ only the smoothed objective. The refinement is a separate compiled call on the h
 generations (compiled once per mesh); it draws no random numbers, so a run with it is as
 reproducible and resumable as one without.
 
+Swap option (`swap_rule`, not in the paper): "paper" exchanges both references at every
+swap, as above; "best_pair" keeps the best robot found as the pair of references. At a swap
+the two populations' bests are compared: when the best material (scored with the reference
+gait) went further than the best gait (scored with the reference material), the reference
+gait stays and the material reference becomes that best material, and the other way round.
+So the references always make up the furthest robot either population has scored, and a
+better best-guess gait is not thrown away for a worse evolved one (RESULTS.md, "Gait-Material
+at the paper's scale", shows the paper's rule doing that on two seeds of two).
+
 Body option (`shape`): the caterpillar, as in the paper's section 4, or the lozenge of its
 Fig. 1 (`mesh.lozenge`, 20 x 10 x 4 cm), with the same 8 muscles placed by the same relative
 anchors (on the lozenge they run along its slanted flanks, front to back).
@@ -56,6 +65,7 @@ from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
 
 __all__ = ["Config", "FITNESSES", "MATERIAL_LOWER", "MATERIAL_UPPER", "NUM_MUSCLES", "REFINES",
+           "SWAP_RULES", "references",
            "REFINE_CHECKPOINT", "REFINE_FIELDS", "SCHEME", "SHAPES", "SIM", "State",
            "UNCOMPILED_FIELDS", "best", "body", "evaluations_per_generation", "init",
            "make_generation", "num_generations", "record", "refine_due", "robot", "run_generation",
@@ -64,6 +74,8 @@ __all__ = ["Config", "FITNESSES", "MATERIAL_LOWER", "MATERIAL_UPPER", "NUM_MUSCL
 NUM_MUSCLES = 8
 FITNESSES = ("distance", "forward_distance", "steady")
 REFINES = ("none", "gradient")
+SWAP_RULES = ("paper", "best_pair")
+"""`Config.swap_rule`: both references exchanged at a swap, or the best pair kept."""
 SHAPES = {"caterpillar": meshlib.caterpillar, "lozenge": meshlib.lozenge}
 """The fixed bodies (`Config.shape`): the caterpillar of section 4 and the lozenge of Fig. 1."""
 # Fields read only by the refinement: the GA generation is compiled without them, so runs that
@@ -124,6 +136,7 @@ class Config:
     refine_learning_rate: float = 0.1
     refine_window: int = 0
     shape: str = "caterpillar"
+    swap_rule: str = "paper"
     sim: physics.SimConfig = SIM
 
     def __post_init__(self):
@@ -133,6 +146,7 @@ class Config:
         schemes.check_positive_int("resolution_every", self.resolution_every)
         schemes.check_choice("end_resolution", self.end_resolution, meshlib.RESOLUTIONS)
         schemes.check_choice("shape", self.shape, SHAPES)
+        schemes.check_choice("swap_rule", self.swap_rule, SWAP_RULES)
         schemes.check_choice("refine", self.refine, REFINES)
         schemes.check_positive_int("refine_every", self.refine_every)
         schemes.check_positive_int("refine_steps", self.refine_steps)
@@ -239,13 +253,29 @@ def strategies(cfg: Config, params: dict):
             schemes.ga_params(params))
 
 
+def references(state: State, swap_every, swap_rule: str = "paper"):
+    """`(swapped, ref_gait, ref_material)`: whether generation `state.generation` is a swap
+    (every `swap_every`-th, never the first) and the references it evaluates with. At a swap
+    "paper" takes both populations' current bests; "best_pair" takes only the better of the
+    two (the material's best when its fitness is at least the gait's best), keeping the other
+    reference, so the pair is the furthest robot scored (module docstring)."""
+    swapped = (state.generation > 0) & (state.generation % swap_every == 0)
+    if swap_rule == "paper":
+        take_gait = take_material = swapped
+    elif swap_rule == "best_pair":
+        material_won = state.material.best_fitness >= state.gait.best_fitness
+        take_gait, take_material = swapped & ~material_won, swapped & material_won
+    else:
+        raise ValueError(f"swap_rule must be one of {SWAP_RULES}, got {swap_rule!r}")
+    return (swapped, jnp.where(take_gait, state.gait.best, state.ref_gait),
+            jnp.where(take_material, state.material.best, state.ref_material))
+
+
 def _generation(state: State, mesh, params: dict, swap_every, cfg: Config):
     g = state.generation
     p = cfg.population
-    # Every `swap_every` generations each population takes the other's current best.
-    swapped = (g > 0) & (g % swap_every == 0)
-    ref_gait = jnp.where(swapped, state.gait.best, state.ref_gait)
-    ref_material = jnp.where(swapped, state.material.best, state.ref_material)
+    # Every `swap_every` generations the references are exchanged (`references`).
+    swapped, ref_gait, ref_material = references(state, swap_every, cfg.swap_rule)
     gait_ga, material_ga, ga_params = strategies(cfg, params)
     key, key_gait, key_material = jax.random.split(jax.random.wrap_key_data(state.key), 3)
     gaits, _ = gait_ga.ask(key_gait, state.gait, ga_params)
@@ -319,10 +349,8 @@ def _refine(state: State, mesh, learning_rate, swap_every, cfg: Config):
     one batch of `2 * refine_elites` rollouts; the refined copies replace the last
     `refine_elites` rows of each population.
     """
-    g, r, p = state.generation, cfg.refine_elites, cfg.population
-    swapped = (g > 0) & (g % swap_every == 0)
-    ref_gait = jnp.where(swapped, state.gait.best, state.ref_gait)
-    ref_material = jnp.where(swapped, state.material.best, state.ref_material)
+    r, p = cfg.refine_elites, cfg.population
+    _, ref_gait, ref_material = references(state, swap_every, cfg.swap_rule)
     gaits = jnp.concatenate([state.gait.population[:r],
                              jnp.broadcast_to(ref_gait, (r,) + ref_gait.shape)])
     materials = jnp.concatenate([jnp.broadcast_to(ref_material, (r, 4)),
