@@ -310,6 +310,26 @@ def test_smoke_run_improves_on_generation_zero(runs, gait_material_smoke, name):
     assert sum(improved) > len(improved) / 2, (name, improved)
 
 
+# A claim about a run (RESULTS.md, "Gait-Material keeping the best pair at a swap"): -m slow.
+@pytest.mark.slow
+def test_best_pair_swaps_never_lower_the_runs_best():
+    # Under swap_rule="best_pair" the references are always the furthest robot scored, and
+    # the population that holds it evaluates its elite again with the reference it was
+    # scored with: the run's best cannot fall (the paper's rule lets it, RESULTS.md). At a
+    # swap exactly one reference changes when the bests differ.
+    config = dataclasses.replace(GAIT_MATERIAL_SMOKE, swap_rule="best_pair", generations=8)
+    state = gait_material.init(jax.random.key(0), config)
+    bests, refs = [], [(np.asarray(state.ref_gait), np.asarray(state.ref_material))]
+    for _ in range(config.generations):
+        state, metrics = gait_material.run_generation(state, config)
+        bests.append(float(metrics["best"]))
+        refs.append((np.asarray(metrics["ref_gait"]), np.asarray(metrics["ref_material"])))
+    assert all(b >= a for a, b in zip(bests, bests[1:], strict=False)), bests
+    changed = [(not np.array_equal(a[0], b[0])) + (not np.array_equal(a[1], b[1]))
+               for a, b in zip(refs, refs[1:], strict=False)]
+    assert max(changed) == 1 and sum(changed) >= 1, changed
+
+
 @pytest.mark.parametrize("name", SLOW_SCHEMES)
 def test_second_generation_does_not_recompile(runs, name):
     record, config = runs(name), TINY[name]
