@@ -38,8 +38,9 @@ def compile_cache(tmp_path_factory) -> Path:
     if os.environ.get("SOFTJAX_TEST_NO_CACHE") == "1":  # to measure what the cache saves
         return path
     jax.config.update("jax_compilation_cache_dir", str(path))
-    # every program, as the app caches them (`experiments.devices.setup_jax`): the small
-    # ones recur in every app subprocess and many tests
+    # every program, as the app caches them (`experiments.devices.setup_jax`), so that the
+    # app's subprocesses run as a user's second run does (the suite's own time is the same
+    # either way: docs/performance.md, "Compile time")
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return path
 

@@ -310,7 +310,8 @@ def test_smoke_run_improves_on_generation_zero(runs, gait_material_smoke, name):
     assert sum(improved) > len(improved) / 2, (name, improved)
 
 
-# A claim about a run (RESULTS.md, "Gait-Material keeping the best pair at a swap"): -m slow.
+# A claim about a run (RESULTS.md, "Gait-Material keeping the best pair at a swap (not in
+# the paper; quick preset, 5 seeds)"): -m slow.
 @pytest.mark.slow
 def test_best_pair_swaps_never_lower_the_runs_best():
     # Under swap_rule="best_pair" the references are always the furthest robot scored, and
