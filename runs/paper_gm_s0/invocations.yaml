@@ -17,3 +17,8 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s0
+- time: '2026-12-25T03:23:14'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s0

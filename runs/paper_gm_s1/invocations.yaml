@@ -12,3 +12,8 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s1
+- time: '2026-12-25T03:23:13'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1
