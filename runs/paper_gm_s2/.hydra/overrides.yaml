@@ -1,0 +1,6 @@
+- scheme=gait_material
+- preset=paper
+- mesh=low
+- seed=2
+- run_dir=runs/paper_gm_s2
+- checkpoint.every=1

@@ -1,0 +1,9 @@
+- time: '2026-12-25T05:56:07'
+  resume: false
+  overrides:
+  - scheme=gait_material
+  - preset=paper
+  - mesh=low
+  - seed=2
+  - run_dir=runs/paper_gm_s2
+  - checkpoint.every=1
