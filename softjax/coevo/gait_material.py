@@ -65,11 +65,10 @@ from softjax.coevo import operators as ops
 from softjax.coevo import schedules, schemes, strategy
 
 __all__ = ["Config", "FITNESSES", "MATERIAL_LOWER", "MATERIAL_UPPER", "NUM_MUSCLES", "REFINES",
-           "SWAP_RULES", "references",
-           "REFINE_CHECKPOINT", "REFINE_FIELDS", "SCHEME", "SHAPES", "SIM", "State",
+           "REFINE_CHECKPOINT", "REFINE_FIELDS", "SCHEME", "SHAPES", "SIM", "SWAP_RULES", "State",
            "UNCOMPILED_FIELDS", "best", "body", "evaluations_per_generation", "init",
-           "make_generation", "num_generations", "record", "refine_due", "robot", "run_generation",
-           "strategies", "switch_resolution"]
+           "make_generation", "num_generations", "record", "references", "refine_due", "robot",
+           "run_generation", "strategies", "switch_resolution"]
 
 NUM_MUSCLES = 8
 FITNESSES = ("distance", "forward_distance", "steady")
