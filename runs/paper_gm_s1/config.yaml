@@ -23,6 +23,7 @@ scheme:
   refine_learning_rate: 0.1
   refine_window: 0
   shape: caterpillar
+  swap_rule: paper
 sim:
   dt: 0.016666666666666666
   substeps: 32

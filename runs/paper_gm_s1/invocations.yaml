@@ -17,3 +17,8 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s1
+- time: '2026-12-25T06:22:43'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1

@@ -7,3 +7,8 @@
   - seed=2
   - run_dir=runs/paper_gm_s2
   - checkpoint.every=1
+- time: '2026-12-25T06:22:43'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s2
