@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from softjax.physics.types import Model
 
@@ -119,12 +120,37 @@ def dot3(a, b):
     return sum3(a * b)
 
 
+# the initial guess of `cube_root`: `x^(-1/3)` read off the bits of `x` (the exponent is a
+# base-2 logarithm), within 3.5 % for every normal `x`, and the Newton steps that take it to
+# the type's rounding (the error squares each step: 3.5e-2, 2.5e-3, 1.2e-5, 3e-10, ...)
+_CUBE_ROOT_GUESS = {np.dtype(np.float32): (np.int32, 0x54A2339C, 3),
+                    np.dtype(np.float64): (np.int64, 0x553EF11E2C828400, 5)}
+
+
+@jax.custom_jvp
 def cube_root(x):
-    """`x^(1/3)` for `x > 0`: `exp(log(x) / 3)` and one Newton step, to within 3 rounding
-    units of `jnp.cbrt`, which XLA's CPU backend evaluates as a scalar library call (about ten
-    times the cost; docs/performance.md)."""
-    y = jnp.exp(jnp.log(x) * (1.0 / 3.0))
-    return y - (y * y * y - x) / (3.0 * y * y)
+    """`x^(1/3)` for `x > 0`, within 3 rounding units of `jnp.cbrt` (1 in float32) with no
+    library call: XLA's CPU backend evaluates `jnp.cbrt` one element at a time through libm
+    and `exp`/`log` as polynomials, both several times the cost of these multiplies
+    (docs/performance.md). Newton steps on `x^(-1/3)` (no division) from a guess read off
+    the bits of `x`, then one step on the root itself; the derivative is `y / 3x`."""
+    dtype = np.dtype(x.dtype)
+    if dtype not in _CUBE_ROOT_GUESS:
+        raise TypeError(f"cube_root takes float32 or float64, got {dtype}")
+    itype, magic, steps = _CUBE_ROOT_GUESS[dtype]
+    bits = jax.lax.bitcast_convert_type(x, itype)
+    r = jax.lax.bitcast_convert_type(jnp.asarray(magic, itype) - bits // 3, dtype)
+    for _ in range(steps):
+        r = r * (4.0 - x * r * r * r) * (1.0 / 3.0)
+    y = x * r * r
+    return y - (y * y * y - x) * (r * r) * (1.0 / 3.0)
+
+
+@cube_root.defjvp
+def _cube_root_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    y = cube_root(x)
+    return y, y / (3.0 * x) * dx
 
 
 def strain_edges(model: Model, x, rest: RestShape):
@@ -167,16 +193,20 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
     # J - 1, one edge at a time: det(u0, d1, d2) + det(d0_0, u1, d2) + det(d0_0, d0_1, u2)
     j1 = (dot3(u[:, 0], cof[:, 0]) + dot3(d0[:, 0], cross(u[:, 1], d[:, 2]))
           + dot3(rest.edge_cross[idx], u[:, 2])) * inv  # [W, P]
+    # The `[W, P]` values below are stored as they are formed, in three steps (`_stored`):
+    # XLA would otherwise fuse each of them, with the sums and the cube root behind it, into
+    # every kernel that reads it, and form them again there, once per element of the
+    # `[W, 2, k, i, P]` gradients (docs/performance.md)
+    ic3, j1 = _stored(ic3, j1)
     ok = j1 > J_MIN - 1.0
     jc = jnp.maximum(1.0 + j1, J_MIN)
-    j23 = cube_root(jc) ** 2
+    j23, ic3, j1 = _stored(cube_root(jc) ** 2, ic3, j1)
     # J^(2/3) - 1 = (J^2 - 1) / (J^(4/3) + J^(2/3) + 1), without cancellation near J = 1
     j23m1 = jnp.where(ok, j1 * (2.0 + j1) / (j23 * j23 + j23 + 1.0), j23 - 1.0)
     ibar3 = (ic3 - 3.0 * j23m1) / j23  # Ibar - 3 >= 0
     cd = jnp.sqrt(jnp.maximum(ibar3, 0.0) + 1e-20)
     # d Ibar = J^(-2/3) d tr F^T F - 2/3 J^(-5/3) tr F^T F d J (J held where clamped)
     dj = jnp.where(ok, (2.0 / 3.0) * (ic3 + 3.0) / (j23 * jc), 0.0)
-    gd = (2.0 * qd / j23[:, None, None] - dj[:, None, None] * gj) / (2.0 * cd[:, None, None])
     # `sqrt(Ibar - 3)` has no derivative at rest: its gradient's direction turns with the
     # rounding of a tet that is not deformed, and the derivative of that gradient goes as
     # 1 / C_D. A rollout differentiated through tets at rest to within rounding (a body in
@@ -185,11 +215,21 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
     # values are unchanged.
     at_rest = ibar3 < (REST_STRAIN * jnp.finfo(ibar3.dtype).eps) ** 2
     cd = jnp.where(at_rest, jax.lax.stop_gradient(cd), cd)
+    j23, dj, cd = _stored(j23, dj, cd)
+    gd = (2.0 * qd / j23[:, None, None] - dj[:, None, None] * gj) / (2.0 * cd[:, None, None])
     gd = jnp.where(at_rest[:, None, None], jax.lax.stop_gradient(gd), gd)
     # stored once: XLA would otherwise recompute the gradients in each of their consumers
     # (the Gram sums, vertex 0's sum, the displacement; docs/performance.md)
     c, g = jax.lax.optimization_barrier((jnp.stack([cd, j1], 1), jnp.stack([gd, gj], 1)))
     return t, c, g
+
+
+def _stored(*rows):
+    """`rows` (`[W, P]` each) as they are, computed once: stacked behind an
+    `optimization_barrier`, which XLA's CPU fusion materialises; a barrier on the values
+    alone does not stop them being fused into, and recomputed by, each consumer."""
+    stack = jax.lax.optimization_barrier(jnp.stack(rows, 1))
+    return tuple(stack[:, i] for i in range(len(rows)))
 
 
 def energy_density(f):
