@@ -11,9 +11,10 @@ turn for `--repeats` rounds (`run`), and is reported in ns per tet and body. The
   short of whole vectors, two vectors; `population_batch` pads the first two to 16);
 * gathers and scatter-adds alone: each colour's `x[t]` and `a.at[t].add`, no arithmetic;
 * `constraints.tet_terms` and the scatter of its gradients, without the multiplier step;
-* the element costs behind the formulation (docs/performance.md): `jnp.cbrt` against
-  `constraints.cube_root` on `[W, P]` rows, and a sum over the 3 coordinates of `[W, 3, P]`
-  as `jnp.sum` against two adds of slices (`constraints.sum3`), in ns per element.
+* the element costs behind the formulation (docs/performance.md): `jnp.cbrt`,
+  `exp(log(x) / 3)` and `constraints.cube_root` on `[W, P]` rows, and a sum over the 3
+  coordinates of `[W, 3, P]` as `jnp.sum` against two adds of slices (`constraints.sum3`),
+  in ns per element.
 
     python -m bench.pass_parts [--passes 200] [--repeats 5]
 """
@@ -108,6 +109,9 @@ def parts(passes: int, population: int = 40):
             loop(terms), x, passes * per_pass, "tet and body"),
         "`jnp.cbrt` of `[W, P]`": (elementwise(jnp.cbrt, rows), rows, passes * colours * elements,
                                    "element"),
+        "`exp(log(x) / 3)` of `[W, P]`": (
+            elementwise(lambda z: jnp.exp(jnp.log(z) * (1.0 / 3.0)), rows), rows,
+            passes * colours * elements, "element"),
         "`constraints.cube_root` of `[W, P]`": (elementwise(constraints.cube_root, rows), rows,
                                                 passes * colours * elements, "element"),
         "`jnp.sum` over axis 1 of `[W, 3, P]`": (

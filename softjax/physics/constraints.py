@@ -218,10 +218,10 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
     j23, dj, cd = _stored(j23, dj, cd)
     gd = (2.0 * qd / j23[:, None, None] - dj[:, None, None] * gj) / (2.0 * cd[:, None, None])
     gd = jnp.where(at_rest[:, None, None], jax.lax.stop_gradient(gd), gd)
-    # stored once: XLA would otherwise recompute the gradients in each of their consumers
-    # (the Gram sums, vertex 0's sum, the displacement; docs/performance.md)
-    c, g = jax.lax.optimization_barrier((jnp.stack([cd, j1], 1), jnp.stack([gd, gj], 1)))
-    return t, c, g
+    # not stored: each consumer (the Gram sums, vertex 0's sum, the displacement) forms
+    # the gradients from the stored `qd`, cofactors and `[W, P]` values, cheaper than
+    # writing and reading them (docs/performance.md)
+    return t, jnp.stack([cd, j1], 1), jnp.stack([gd, gj], 1)
 
 
 def _stored(*rows):
@@ -246,9 +246,7 @@ def displacement(model: Model, t, g, lam):
     """The positions' change `W grad C^T lam`, `[W, 4, 3, P]`, of multipliers `lam`
     `[W, 2, P]` and edge gradients `g` `[W, 2, k, i, P]` (`tet_terms`)."""
     w = model.inv_mass[t][:, :, None, None]  # [W, 4, 1, 1]
-    # the edges' changes `[W, k, i, P]`, stored once for both uses (docs/performance.md)
-    e = g[:, 0] * lam[:, 0, None, None] + g[:, 1] * lam[:, 1, None, None]
-    e = jax.lax.optimization_barrier(e)
+    e = g[:, 0] * lam[:, 0, None, None] + g[:, 1] * lam[:, 1, None, None]  # the edges'
     return w * jnp.concatenate([-jnp.sum(e, 1, keepdims=True), e], 1)
 
 
