@@ -113,3 +113,28 @@ def test_cube_root_is_the_library_cbrt_to_three_rounding_units():
             exact = np.cbrt(np.asarray(x, np.float64))
             rel = np.abs(np.asarray(constraints.cube_root(x), np.float64) / exact - 1.0)
             assert rel.max() <= 3 * eps, (dtype, rel.max() / eps)
+
+
+def test_cube_root_differentiates_as_the_cube_root_and_refuses_other_types():
+    x = jnp.geomspace(constraints.J_MIN, 20.0, 101, dtype=jnp.float32)
+    slope = jax.vmap(jax.grad(constraints.cube_root))(x)
+    exact = 1.0 / (3.0 * np.cbrt(np.asarray(x, np.float64)) ** 2)
+    np.testing.assert_allclose(np.asarray(slope, np.float64), exact, rtol=4e-7)
+    with pytest.raises(TypeError, match="float16"):
+        constraints.cube_root(jnp.ones(3, jnp.float16))
+
+
+def test_stored_rows_are_the_rows_under_grad_and_vmap():
+    # `stored` changes what XLA keeps, never a value or a derivative
+    a = jnp.linspace(0.5, 2.0, 24, dtype=jnp.float32).reshape(4, 6)
+
+    def f(a):
+        x, y = constraints.stored(jnp.sin(a), a * a)
+        return jnp.sum(x * y)
+
+    np.testing.assert_array_equal(np.asarray(jax.jit(f)(a)),
+                                  np.asarray(jnp.sum(jnp.sin(a) * a * a)))
+    np.testing.assert_allclose(np.asarray(jax.grad(f)(a)),
+                               np.asarray(jnp.cos(a) * a * a + 2 * a * jnp.sin(a)), rtol=1e-6)
+    per_row = jax.vmap(lambda r: jnp.stack(constraints.stored(r[None], 2 * r[None]), 0))(a)
+    np.testing.assert_array_equal(np.asarray(per_row)[:, 1, 0], 2 * np.asarray(a))

@@ -31,7 +31,7 @@ from softjax.physics.types import Model
 
 __all__ = ["J_MIN", "REST_STRAIN", "RestShape", "cross", "cube_root", "displacement", "dot3",
            "edge_cofactors", "energy_density", "multiplier_step", "rest_edges", "rest_inverse",
-           "rest_metric", "rest_shape", "strain_edges", "sum3", "tet_terms"]
+           "rest_metric", "rest_shape", "stored", "strain_edges", "sum3", "tet_terms"]
 
 
 def cross(a, b):
@@ -193,14 +193,14 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
     # J - 1, one edge at a time: det(u0, d1, d2) + det(d0_0, u1, d2) + det(d0_0, d0_1, u2)
     j1 = (dot3(u[:, 0], cof[:, 0]) + dot3(d0[:, 0], cross(u[:, 1], d[:, 2]))
           + dot3(rest.edge_cross[idx], u[:, 2])) * inv  # [W, P]
-    # The `[W, P]` values below are stored as they are formed, in three steps (`_stored`):
+    # The `[W, P]` values below are stored as they are formed, in three steps (`stored`):
     # XLA would otherwise fuse each of them, with the sums and the cube root behind it, into
     # every kernel that reads it, and form them again there, once per element of the
     # `[W, 2, k, i, P]` gradients (docs/performance.md)
-    ic3, j1 = _stored(ic3, j1)
+    ic3, j1 = stored(ic3, j1)
     ok = j1 > J_MIN - 1.0
     jc = jnp.maximum(1.0 + j1, J_MIN)
-    j23, ic3, j1 = _stored(cube_root(jc) ** 2, ic3, j1)
+    j23, ic3, j1 = stored(cube_root(jc) ** 2, ic3, j1)
     # J^(2/3) - 1 = (J^2 - 1) / (J^(4/3) + J^(2/3) + 1), without cancellation near J = 1
     j23m1 = jnp.where(ok, j1 * (2.0 + j1) / (j23 * j23 + j23 + 1.0), j23 - 1.0)
     ibar3 = (ic3 - 3.0 * j23m1) / j23  # Ibar - 3 >= 0
@@ -215,7 +215,7 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
     # values are unchanged.
     at_rest = ibar3 < (REST_STRAIN * jnp.finfo(ibar3.dtype).eps) ** 2
     cd = jnp.where(at_rest, jax.lax.stop_gradient(cd), cd)
-    j23, dj, cd = _stored(j23, dj, cd)
+    j23, dj, cd = stored(j23, dj, cd)
     gd = (2.0 * qd / j23[:, None, None] - dj[:, None, None] * gj) / (2.0 * cd[:, None, None])
     gd = jnp.where(at_rest[:, None, None], jax.lax.stop_gradient(gd), gd)
     # not stored: each consumer (the Gram sums, vertex 0's sum, the displacement) forms
@@ -224,7 +224,7 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
     return t, jnp.stack([cd, j1], 1), jnp.stack([gd, gj], 1)
 
 
-def _stored(*rows):
+def stored(*rows):
     """`rows` (`[W, P]` each) as they are, computed once: stacked behind an
     `optimization_barrier`, which XLA's CPU fusion materialises; a barrier on the values
     alone does not stop them being fused into, and recomputed by, each consumer."""

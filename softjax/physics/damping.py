@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from softjax.physics import bodies
-from softjax.physics.constraints import cross, dot3, edge_cofactors
+from softjax.physics.constraints import cross, dot3, edge_cofactors, stored
 from softjax.physics.types import Model
 
 __all__ = ["damp_deformation", "strain_rate_decay", "viscous_weights"]
@@ -117,12 +117,13 @@ def strain_rate_decay(model: Model, x, v, weights):
     det = dot3(e[:, 0], c[:, 0])  # [T, P] = 6 V
     ok = det > 0.3 * jnp.abs(model.rest_volume)[:, None]  # 6 V > 0.05 * 6 V0
     # L_ij = sum_k du_k,i (D_s^-1)_k,j, the rows of D_s^-1 being c_k / det
-    grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) / jnp.where(ok, det, 1.0)[
-        :, None, None]  # [T, i, j, P]
+    # stored once (`constraints.stored`), not formed again in each of the corners' twelve
+    # components (docs/performance.md)
+    inv_det, w = stored(1.0 / jnp.where(ok, det, 1.0), jnp.where(ok, weights, 0.0))
+    grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) * inv_det[:, None, None]
     sym = 0.5 * (grad + jnp.swapaxes(grad, 1, 2))
     r = p - jnp.mean(p, 1, keepdims=True)  # [T, 4, 3, P]
     # S r_a, [T, 4, 3, P], summed over j by slices (docs/performance.md)
     corner = sum(sym[:, None, :, j] * r[:, :, None, j] for j in range(3))
-    w = jnp.where(ok, weights, 0.0)  # [T, P]
     impulse = jnp.zeros_like(v).at[t].add(-w[:, None, None] * corner)
     return v + impulse * model.inv_mass[:, None, None]
