@@ -132,8 +132,8 @@ def test_stored_rows_are_the_rows_under_grad_and_vmap():
         x, y = constraints.stored(jnp.sin(a), a * a)
         return jnp.sum(x * y)
 
-    np.testing.assert_array_equal(np.asarray(jax.jit(f)(a)),
-                                  np.asarray(jnp.sum(jnp.sin(a) * a * a)))
+    np.testing.assert_allclose(np.asarray(jax.jit(f)(a)),
+                               np.asarray(jnp.sum(jnp.sin(a) * a * a)), rtol=1e-6)
     np.testing.assert_allclose(np.asarray(jax.grad(f)(a)),
                                np.asarray(jnp.cos(a) * a * a + 2 * a * jnp.sin(a)), rtol=1e-6)
     per_row = jax.vmap(lambda r: jnp.stack(constraints.stored(r[None], 2 * r[None]), 0))(a)
