@@ -22,3 +22,8 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s1
+- time: '2026-12-25T09:11:05'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1
