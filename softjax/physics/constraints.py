@@ -225,9 +225,11 @@ def tet_terms(model: Model, x, idx, rest: RestShape | None = None, start=None):
 
 
 def stored(*rows):
-    """`rows` (`[W, P]` each) as they are, computed once: stacked behind an
-    `optimization_barrier`, which XLA's CPU fusion materialises; a barrier on the values
-    alone does not stop them being fused into, and recomputed by, each consumer."""
+    """`rows` (arrays of one shape, `[W, P]`) as they are, computed once: stacked behind an
+    `optimization_barrier`. XLA materialises a stack read by several kernels, and the barrier
+    keeps its simplifier from turning the stack's slices back into the values; a barrier on
+    the values alone does not stop them being fused into, and recomputed by, each consumer
+    (docs/performance.md)."""
     stack = jax.lax.optimization_barrier(jnp.stack(rows, 1))
     return tuple(stack[:, i] for i in range(len(rows)))
 
@@ -246,7 +248,7 @@ def displacement(model: Model, t, g, lam):
     """The positions' change `W grad C^T lam`, `[W, 4, 3, P]`, of multipliers `lam`
     `[W, 2, P]` and edge gradients `g` `[W, 2, k, i, P]` (`tet_terms`)."""
     w = model.inv_mass[t][:, :, None, None]  # [W, 4, 1, 1]
-    e = g[:, 0] * lam[:, 0, None, None] + g[:, 1] * lam[:, 1, None, None]  # the edges'
+    e = g[:, 0] * lam[:, 0, None, None] + g[:, 1] * lam[:, 1, None, None]  # [W, k, i, P]
     return w * jnp.concatenate([-jnp.sum(e, 1, keepdims=True), e], 1)
 
 

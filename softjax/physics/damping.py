@@ -120,7 +120,7 @@ def strain_rate_decay(model: Model, x, v, weights):
     # stored once (`constraints.stored`), not formed again in each of the corners' twelve
     # components (docs/performance.md)
     inv_det, w = stored(1.0 / jnp.where(ok, det, 1.0), jnp.where(ok, weights, 0.0))
-    grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) * inv_det[:, None, None]
+    grad = jnp.sum(du[:, :, :, None] * c[:, :, None, :], 1) * inv_det[:, None, None]  # [T, i, j, P]
     sym = 0.5 * (grad + jnp.swapaxes(grad, 1, 2))
     r = p - jnp.mean(p, 1, keepdims=True)  # [T, 4, 3, P]
     # S r_a, [T, 4, 3, P], summed over j by slices (docs/performance.md)
