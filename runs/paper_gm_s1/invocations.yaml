@@ -27,3 +27,8 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s1
+- time: '2026-12-25T11:35:33'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1

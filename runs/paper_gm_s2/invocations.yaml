@@ -12,3 +12,8 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s2
+- time: '2026-12-25T11:35:34'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s2
