@@ -91,6 +91,39 @@ def test_overlapping_muscles_never_contract_a_tet_beyond_the_contraction():
     assert along.min() == pytest.approx(1 - c, rel=1e-4)  # both weights 1/2: one full pull
 
 
+def test_active_rest_of_a_population_matches_the_matrix_algebra():
+    # The batched active rest shape (muscles in oblique directions, overlapping, bodies
+    # firing differently) against the plain matrix algebra per tet and body:
+    # G = sum w on m m^T, F_a = (I - k G) / det^(1/3), edges D_m F_a^T, metric
+    # D_m^-1 F_a^-2 D_m^-T. (Oblique: along an axis F_a is diagonal, and an index summed
+    # over the wrong axis would go unseen.)
+    with jax.enable_x64(True):
+        mesh = as_f64(caterpillar("low"))
+        num, p = 10, 3
+        rng = np.random.default_rng(0)
+        pairs = rng.choice(int(mesh.num_vertices), (num, 2), replace=False)
+        gaits = np.stack([rng.uniform(20, 80, (p, num)), rng.uniform(0, 30, (p, num)),
+                          rng.uniform(0.2, 0.8, (p, num))], -1)
+        m = gaitlib.to_muscles(np.broadcast_to(pairs, (p,) + pairs.shape), gaits)
+        cfg = dataclasses.replace(presets.GAIT, smooth_wave=False)
+        model = physics.init(mesh, physics.Material(), m, None, cfg, num_bodies=p)[0]
+        t = 41.0
+        edges, metric = actuation.active_rest(model, jnp.float64(t))
+        on = np.asarray(actuation.square_wave(t, m.period, m.phase, m.duty)).T  # [M, P]
+        u, w = np.asarray(model.fibre_direction), np.asarray(model.fibre_weight)
+        d0, dinv = np.asarray(model.rest_edges), np.asarray(model.rest_inverse)
+        k = 1 - (1 - cfg.contraction) ** 1.5
+        assert np.any((on[:, None] * w).sum(0) > 0)  # some tets contracted
+        for b in range(p):
+            g = np.einsum("mt,mi,mj->tij", on[:, b, None] * w[:, :, b], u[..., b], u[..., b])
+            a = np.eye(3) - k * g
+            fa = a / np.cbrt(np.linalg.det(a))[:, None, None]
+            fa2 = np.linalg.inv(fa @ fa)
+            np.testing.assert_allclose(edges[..., b], d0 @ np.swapaxes(fa, 1, 2), atol=1e-14)
+            np.testing.assert_allclose(metric[..., b], dinv @ fa2 @ np.swapaxes(dinv, 1, 2),
+                                       rtol=1e-10, atol=1e-10)
+
+
 def principal_length(mesh, positions):
     """The extent of a body along its longest principal axis (rotation-free)."""
     x = np.asarray(positions) - np.asarray(positions).mean(0)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from softjax.physics.constraints import edge_cofactors
+from softjax.physics.constraints import cube_root, edge_cofactors
 from softjax.physics.types import Model
 
 __all__ = ["active_rest", "drive", "muscle_accelerations", "muscle_fibres", "muscle_patches",
@@ -138,20 +138,26 @@ def active_rest(model: Model, t):
     its constraints keep float32's precision there, as at the passive rest."""
     m, cfg = model.muscles, model.config
     on = drive(cfg, t, m.period, m.phase, m.duty) * m.active  # [M, P]
+    # The products below are sums of broadcast products over small axes, not `einsum`s:
+    # with the population innermost an `einsum` compiles to batched 3 x 3 matrix products
+    # whose transposes cost 3x the whole function (docs/performance.md).
     u = model.fibre_direction  # [M, 3, P]
-    g = jnp.einsum("mtp,mip,mjp->tijp", on[:, None] * model.fibre_weight, u, u)  # [T, 3, 3, P]
+    weight = on[:, None] * model.fibre_weight  # [M, T, P]
+    g = jnp.sum(weight[:, :, None, None] * (u[:, :, None] * u[:, None])[:, None], 0)  # [T,3,3,P]
     k = 1.0 - (1.0 - cfg.contraction) ** 1.5
     eye = jnp.eye(3, dtype=g.dtype)[None, :, :, None]
     a = eye - k * g
     # `a` is symmetric, so its cofactor matrix (`edge_cofactors`, rows crossed) is its adjugate
     adj = edge_cofactors(a)
     det = jnp.sum(a[:, 0] * adj[:, 0], 1)  # [T, P], >= (1 - contraction)^(9/2)
-    root = jnp.cbrt(det)
+    root = cube_root(det)
     # as changes of the rest shape's, so that where no muscle fires they are exactly it
     fa = a / root[:, None, None] - eye
-    edges = model.rest_edges[..., None] + jnp.einsum("tijp,tkj->tkip", fa, model.rest_edges)
+    d0 = model.rest_edges[..., None]  # [T, k, j, 1]
+    edges = d0 + jnp.sum(fa[:, None] * d0[:, :, None], 3)  # d0_k + sum_j (F_a - I)_ij d0_kj
     inv = adj / (root * root)[:, None, None]  # F_a^-1
-    inv2 = jnp.einsum("tijp,tjlp->tilp", inv, inv) - eye
-    dinv = model.rest_inverse  # [T, 3, 3]
-    metric = model.rest_metric[..., None] + jnp.einsum("tki,tijp,tlj->tklp", dinv, inv2, dinv)
+    inv2 = jnp.sum(inv[:, :, :, None] * inv[:, None], 2) - eye  # F_a^-2 - I, [T, i, l, P]
+    dinv = model.rest_inverse[..., None]  # D_m^-1, [T, k, i, 1]
+    left = jnp.sum(dinv[:, :, :, None] * inv2[:, None], 2)  # D_m^-1 (F_a^-2 - I), [T, k, j, P]
+    metric = model.rest_metric[..., None] + jnp.sum(left[:, :, None] * dinv[:, None], 3)
     return edges, metric
