@@ -32,3 +32,13 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s1
+- time: '2026-12-25T12:23:36'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1
+- time: '2026-12-25T12:56:39'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1
