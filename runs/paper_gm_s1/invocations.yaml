@@ -42,3 +42,9 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s1
+- time: '2026-12-25T13:36:00'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s1
+  - devices.cpu_devices=2
