@@ -140,7 +140,7 @@ def active_rest(model: Model, t):
     on = drive(cfg, t, m.period, m.phase, m.duty) * m.active  # [M, P]
     # The products below are sums of broadcast products over small axes, not `einsum`s:
     # with the population innermost an `einsum` compiles to batched 3 x 3 matrix products
-    # whose transposes cost 3x the whole function (docs/performance.md).
+    # and their transposes, several times slower here (docs/performance.md).
     u = model.fibre_direction  # [M, 3, P]
     weight = on[:, None] * model.fibre_weight  # [M, T, P]
     g = jnp.sum(weight[:, :, None, None] * (u[:, :, None] * u[:, None])[:, None], 0)  # [T,3,3,P]
