@@ -17,3 +17,9 @@
   overrides:
   - resume=true
   - run_dir=runs/paper_gm_s2
+- time: '2026-12-25T14:30:40'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s2
+  - devices.cpu_devices=2
