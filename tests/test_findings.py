@@ -1,9 +1,11 @@
 """RESULTS.md's findings, asserted as statistics over seeds (all `-m slow`): the gait schemes
-at the contractile default (the quick-scale crawl, Fig. 7's symmetry, the lozenge, gradients
-against evolution) and the developmental scheme (Figs. 14 and 17, toppling).
+at the contractile default (the quick-scale crawl, the paper-scale bests, Fig. 7's symmetry, the
+lozenge, gradients against evolution) and the developmental scheme (Figs. 14 and 17,
+toppling).
 
-Each test reruns the experiment RESULTS.md quotes, at its scale and through the same code
-(the Hydra app for sweeps, the `experiments.*` module otherwise), and asserts the finding as
+Each test but the paper-scale one (which replays the committed runs' bests) reruns the
+experiment RESULTS.md quotes, at its scale and through the same code (the Hydra app for
+sweeps, the `experiments.*` module otherwise), and asserts the finding as
 RESULTS states it over seeds, with the margins it claims, not one seed's number: runs are
 bitwise only on one machine, so a seed's number can move on another CPU, the finding should
 not. Runs go to pytest's temporary folders; nothing here writes docs.
@@ -66,6 +68,36 @@ def test_gait_material_bests_crawl_converged_in_the_step_on_stiff_materials(tmp_
     assert all(r[1] >= KEEP for r in rows), rows
     assert sum(r[2] == "gait" for r in rows) >= n - 1, rows
     assert sum(r[3] >= 0.9 for r in rows) >= n - 1, rows
+
+
+# RESULTS.md, "Gait-Material at the paper's scale": populations of 40, 100 generations of
+# 8000 steps, 3.5-10 h a seed, too long to rerun here; the runs are committed in runs/, and
+# their bests are replayed instead. On each complete seed the last generation's best is an
+# evolved gait of mixed rhythm that crawls 6.9-7.8 body lengths, tail first along the axis,
+# and keeps 89-97 % at 4x the substeps; the hand-made wave the first swap threw away
+# (generation 10's best) went further. About 3 min a seed on one core.
+PAPER_RUNS = ("paper_gm_s0", "paper_gm_s1")
+
+
+@pytest.mark.parametrize("name", PAPER_RUNS)
+def test_paper_scale_bests_are_evolved_gaits_that_crawl_converged_in_the_step(name):
+    from experiments import gait_types, outputs, robots, statistics
+    from experiments.stats_resolution_scaling import KEEP
+    from softjax.coevo import gait_material
+
+    run = ROOT / "runs" / name
+    rows = outputs.read_rows(run / "generations.jsonl")
+    assert len(rows) == 100, len(rows)
+    length = float(np.ptp(np.asarray(gait_material.body("low").vertices)[:, 0]))
+    last, wave = rows[-1], rows[9]
+    typed = gait_types.typed(run, last)
+    one, four = statistics.replay_best(run, 4, last)
+    assert one == pytest.approx(typed["fitness"], rel=1e-3)  # the replay scores as the run
+    assert one > 5 * length and four >= max(KEEP, 0.85) * one, (one, four)
+    assert typed["locomotion"] == "gait" and typed["rhythm"] != "common", typed
+    assert typed["direction"] == "along the axis" and typed["heading"] == "tail first", typed
+    # the wave of generations 1-10 (the reference gait on an evolved material) went further
+    assert float(robots.rollout(statistics.run_robot(run, wave))[1]) > 1.2 * one
 
 
 # Fig. 7 (RESULTS.md, "Fig. 7: Gait-Muscle attachments are not more symmetric than random
