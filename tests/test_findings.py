@@ -1,7 +1,7 @@
 """RESULTS.md's findings, asserted as statistics over seeds (all `-m slow`): the gait schemes
-at the contractile default (the quick-scale crawl, the paper-scale bests, Fig. 7's symmetry, the
-lozenge, gradients against evolution) and the developmental scheme (Figs. 14 and 17,
-toppling).
+at the contractile default (the quick-scale crawl, Table 1 and the gait types of its sweep,
+the paper-scale bests, Fig. 7's symmetry, the lozenge, gradients against evolution) and the
+developmental scheme (Figs. 14 and 17, toppling).
 
 Each test but the paper-scale one (which replays the committed runs' bests) reruns the
 experiment RESULTS.md quotes, at its scale and through the same code (the Hydra app for
@@ -70,12 +70,70 @@ def test_gait_material_bests_crawl_converged_in_the_step_on_stiff_materials(tmp_
     assert sum(r[3] >= 0.9 for r in rows) >= n - 1, rows
 
 
-# RESULTS.md, "Gait-Material at the paper's scale": populations of 40, 100 generations of
-# 8000 steps, 3.5-10 h a seed, too long to rerun here; the runs are committed in runs/, and
-# their bests are replayed instead. On each complete seed the last generation's best is an
-# evolved gait of mixed rhythm that crawls 6.9-7.8 body lengths, tail first along the axis,
-# and keeps 89-97 % at 4x the substeps; the hand-made wave the first swap threw away
-# (generation 10's best) went further. About 3 min a seed on one core.
+# Table 1 and Figs. 9-11 at the quick scale (RESULTS.md, "Table 1 and Figs. 9-11: resolution
+# scaling at the quick scale (5 seeds)") and the gait types of the same sweep's bests
+# (RESULTS.md, "Gait types: no shared rhythm; on the med mesh the evolved gaits go
+# sideways"). One sweep of seeds 0-4 serves both tests: about an hour on one core.
+SCALING_SEEDS = (0, 1, 2, 3, 4)
+
+
+@pytest.fixture(scope="module")
+def scaling_sweep(tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp("resolution_scaling")
+    return _sweep(tmp_path, SCALING_SEEDS, "experiment=resolution_scaling", timeout=3 * 3600)
+
+
+def test_one_mesh_switch_is_as_fit_as_static_for_less_compute_and_two_lose(scaling_sweep):
+    from experiments import stats_resolution_scaling as scaling
+
+    data = scaling.resolution_scaling(scaling_sweep)
+    assert data["seeds"] == list(SCALING_SEEDS), data["seeds"]
+    fit = {c: np.array(v) for c, v in data["fitness"].items()}
+    seconds = {c: np.array(v) for c, v in data["seconds"].items()}
+    # one switch: no measurable loss against the static run on the same end mesh (RESULTS:
+    # -1.7 and -0.6 mm, p 0.50 and 0.88), for less wall time (0.81 and 0.72 of static's)
+    for end in ("medlow", "med"):
+        d = fit[(end, 1)] - fit[(end, 0)]
+        assert abs(d.mean()) < 0.25 * fit[(end, 0)].mean(), (end, d)
+        assert seconds[(end, 1)].mean() < 0.9 * seconds[(end, 0)].mean(), (end, seconds)
+    # two switches, 4 generations a mesh: worse than static med on most seeds (RESULTS: 5 of
+    # 5, -10 mm), and in the least wall time
+    assert np.sum(fit[("med", 2)] < fit[("med", 0)]) >= 4, fit
+    assert seconds[("med", 2)].mean() < seconds[("med", 1)].mean(), seconds
+    # Figs. 9/11: most switches lower the best (RESULTS: 15 of 20, median ratio 0.78)
+    ratios = np.array(data["ratios"])
+    assert ratios.size >= 16 and np.median(ratios) < 1.0, ratios
+    # every cell's bests are converged in the step (RESULTS: 30 of 30 keep 80 % at 4x)
+    replays = scaling.add_replays(data, scaling_sweep, 4)["replays"]
+    kept = [fine >= scaling.KEEP * coarse for pairs in replays.values() for coarse, fine in pairs]
+    assert sum(kept) >= len(kept) - 1, replays
+
+
+def test_sweep_bests_have_no_shared_rhythm_and_go_sideways_on_med(scaling_sweep):
+    from scipy.stats import fisher_exact
+
+    from experiments import gait_types
+
+    rows = gait_types.sweep_rows(scaling_sweep)
+    assert len(rows) == 6 * len(SCALING_SEEDS), len(rows)
+    # the GA keeps the independent periods it drew (RESULTS: 30 of 30 of mixed rhythm)
+    assert sum(r["rhythm"] != "common" for r in rows) >= len(rows) - 2, rows
+    # the runs that end on med go sideways more often than those on low and medlow (RESULTS:
+    # 9 of 15 against 1 of 15, one-sided p = 0.003)
+    med = [r["direction"] == "sideways" for r in rows if r["cell"] == "med"]
+    coarse = [r["direction"] == "sideways" for r in rows if r["cell"] != "med"]
+    table = [[sum(med), len(med) - sum(med)], [sum(coarse), len(coarse) - sum(coarse)]]
+    assert fisher_exact(table, alternative="greater")[1] < 0.05, table
+    # and they are gaits, not transients (RESULTS: 29 of 30)
+    assert sum(r["locomotion"] == "gait" for r in rows) >= len(rows) - 2, rows
+
+
+# RESULTS.md's section on Gait-Material at the paper's scale: populations of 40, 100
+# generations of 8000 steps, 3.5-10 h a seed, too long to rerun here; the runs are committed
+# in runs/, and their bests are replayed instead. On each complete seed the last
+# generation's best is an evolved gait of mixed rhythm that crawls 6.9-7.8 body lengths, tail
+# first along the axis, and keeps 89-97 % at 4x the substeps; the hand-made wave the first
+# swap threw away (generation 10's best) went further. About 3.5 min a seed on one core.
 PAPER_RUNS = ("paper_gm_s0", "paper_gm_s1")
 
 
