@@ -21,27 +21,27 @@ scheme:
   tournament_size: 3
   fitness: distance
 sim:
-  dt: null
-  substeps: null
-  gravity: null
-  density: null
-  muscle_model: null
-  contraction: null
-  contraction_radius: null
-  muscle_force: null
-  young_max: null
-  young_soft: null
-  poisson: null
-  damping_rate: null
-  viscosity: null
-  static_friction_scale: null
-  omega: null
-  ground: null
-  smooth_wave: null
-  wave_temperature: null
-  solver: null
-  fail_on_inversion: null
-  muscle_radius: null
+  dt: 0.016666666666666666
+  substeps: 32
+  gravity: 9.81
+  density: 1000.0
+  muscle_model: contract
+  contraction: 0.3
+  contraction_radius: 0.05
+  muscle_force: 1.0
+  young_max: 280000.0
+  young_soft: 20000.0
+  poisson: 0.4
+  damping_rate: 30.0
+  viscosity: 0.5
+  static_friction_scale: 1.0
+  omega: 1.0
+  ground: true
+  smooth_wave: true
+  wave_temperature: 2.0
+  solver: auto
+  fail_on_inversion: false
+  muscle_radius: 0.0
 mesh:
   resolution: null
   switches: null
@@ -49,7 +49,7 @@ mesh:
 preset:
   name: paper
 seed: 0
-resume: false
+resume: true
 run_dir: runs/paper_gmu_s0
 outputs_root: outputs
 compile_cache: ~/.cache/softjax/jax
