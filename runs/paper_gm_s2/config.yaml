@@ -95,4 +95,4 @@ devices:
   coordinator_address: null
   num_processes: null
   process_id: null
-  cpu_devices: 2
+  cpu_devices: 1

@@ -23,3 +23,15 @@
   - resume=true
   - run_dir=runs/paper_gm_s2
   - devices.cpu_devices=2
+- time: '2026-12-25T15:17:15'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s2
+  - devices.cpu_devices=2
+- time: '2026-12-25T15:35:45'
+  resume: true
+  overrides:
+  - resume=true
+  - run_dir=runs/paper_gm_s2
+  - devices.cpu_devices=1
