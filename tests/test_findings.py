@@ -5,10 +5,10 @@ developmental scheme (Figs. 14 and 17, toppling).
 
 Each test but the paper-scale one (which replays the committed runs' bests) reruns the
 experiment RESULTS.md quotes, at its scale and through the same code (the Hydra app for
-sweeps, the `experiments.*` module otherwise), and asserts the finding as
-RESULTS states it over seeds, with the margins it claims, not one seed's number: runs are
-bitwise only on one machine, so a seed's number can move on another CPU, the finding should
-not. Runs go to pytest's temporary folders; nothing here writes docs.
+sweeps, the `experiments.*` module otherwise), and asserts the finding as RESULTS states it
+over seeds, with the margins it claims, not one seed's number: runs are bitwise only on one
+machine, so a seed's number can move on another CPU, the finding should not. Runs go to
+pytest's temporary folders; nothing here writes docs.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def test_gait_material_bests_crawl_converged_in_the_step_on_stiff_materials(tmp_
 # Table 1 and Figs. 9-11 at the quick scale (RESULTS.md, "Table 1 and Figs. 9-11: resolution
 # scaling at the quick scale (5 seeds)") and the gait types of the same sweep's bests
 # (RESULTS.md, "Gait types: no shared rhythm; on the med mesh the evolved gaits go
-# sideways"). One sweep of seeds 0-4 serves both tests: about an hour on one core.
+# sideways"). One sweep of seeds 0-4 serves both tests: about 40 min on one core.
 SCALING_SEEDS = (0, 1, 2, 3, 4)
 
 
@@ -91,7 +91,7 @@ def test_one_mesh_switch_is_as_fit_as_static_for_less_compute_and_two_lose(scali
     fit = {c: np.array(v) for c, v in data["fitness"].items()}
     seconds = {c: np.array(v) for c, v in data["seconds"].items()}
     # one switch: no measurable loss against the static run on the same end mesh (RESULTS:
-    # -1.7 and -0.6 mm, p 0.50 and 0.88), for less wall time (0.81 and 0.72 of static's)
+    # -1.7 and -0.6 mm, p 0.50 and 0.88), for less wall time (0.78 and 0.71 of static's)
     for end in ("medlow", "med"):
         d = fit[(end, 1)] - fit[(end, 0)]
         assert abs(d.mean()) < 0.25 * fit[(end, 0)].mean(), (end, d)
