@@ -25,6 +25,13 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
+def _body_length() -> float:
+    """The Gait-Material (low) caterpillar's length along its axis, m."""
+    from softjax.coevo import gait_material
+
+    return float(np.ptp(np.asarray(gait_material.body("low").vertices)[:, 0]))
+
+
 def _sweep(tmp_path: Path, seeds, *overrides: str, timeout: int) -> Path:
     """Run `python -m experiments.main -m seed=... *overrides` into `tmp_path/sweep`."""
     sweep = tmp_path / "sweep"
@@ -48,13 +55,11 @@ GAIT_MATERIAL_SEEDS = (0, 1, 2, 3, 4)
 def test_gait_material_bests_crawl_converged_in_the_step_on_stiff_materials(tmp_path):
     from experiments import outputs, statistics, stats_run
     from experiments.stats_resolution_scaling import KEEP
-    from softjax.coevo import gait_material
 
     sweep = _sweep(tmp_path, GAIT_MATERIAL_SEEDS, "scheme=gait_material", timeout=5400)
     runs = statistics.seed_runs(sweep)
     assert len(runs) == len(GAIT_MATERIAL_SEEDS), runs
-    body = np.asarray(gait_material.body("low").vertices)
-    length = float(np.ptp(body[:, 0]))
+    length = _body_length()
     rows = []
     for run in runs:
         best = max(outputs.read_rows(run / "generations.jsonl"), key=lambda r: r["fitness"])
@@ -141,12 +146,11 @@ PAPER_RUNS = ("paper_gm_s0", "paper_gm_s1")
 def test_paper_scale_bests_are_evolved_gaits_that_crawl_converged_in_the_step(name):
     from experiments import gait_types, outputs, robots, statistics
     from experiments.stats_resolution_scaling import KEEP
-    from softjax.coevo import gait_material
 
     run = ROOT / "runs" / name
     rows = outputs.read_rows(run / "generations.jsonl")
     assert len(rows) == 100, len(rows)
-    length = float(np.ptp(np.asarray(gait_material.body("low").vertices)[:, 0]))
+    length = _body_length()
     last, wave = rows[-1], rows[9]
     typed = gait_types.typed(run, last)
     one, four = statistics.replay_best(run, 4, last)
